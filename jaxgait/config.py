@@ -1,0 +1,322 @@
+"""Training configuration: a frozen :class:`TrainConfig`, presets, TOML/JSON loading, validation.
+
+Precedence (lowest first): the preset (``--preset``, else the file's ``preset`` key, else
+``default``) < the config file (``--config FILE``, TOML or JSON) < explicit command-line flags.
+
+A config file holds any :class:`TrainConfig` field at top level, plus optional tables
+``[cost]`` (fields of :class:`jaxgait.params.CostParams`) and ``[controller]`` (fields of
+:class:`jaxgait.params.ControllerParams`, except the two extension flags, which are top-level
+``phase_reset`` and ``stance_weighted``). Unknown keys are an error naming the key. ``lo`` and
+``hi`` are a number (every element) or a list of 9 numbers. Example (TOML)::
+
+    preset = "quick"
+    population = 64
+    generations = 20
+    t_final = 5.0
+    hi = 10.0
+    [cost]
+    alpha = 30.0
+
+Presets (numbers easy to change; see docs):
+
+* ``quick``:   CPU-friendly, chosen so that a run with no flags ends in <= 10 min on 2 cores.
+* ``paper``:   the full GPU run: population 4096, 30 generations ([KJ] §3), t_f = 10 s.
+* ``default``: what runs with no flags (currently the same numbers as ``quick``).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .params import ControllerParams, CostParams, SimParams
+
+#: The paper's optimum ([KJ] §3), evaluated beside ours in every run.
+PAPER_S: tuple[float, ...] = (4.0, 8.0, 2.57, 3.0, 0.69, 0.82, 6.71, 3.29, 4.67)
+N_S = 9
+
+
+class ConfigError(ValueError):
+    """An invalid configuration; the message is one line."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run (recorded in result.json and the checkpoint)."""
+
+    preset: str = "default"
+    # GA
+    population: int = 64
+    generations: int = 20
+    seed: int = 0
+    lo: tuple = (0.5,) * N_S
+    hi: tuple = (8.0,) * N_S
+    elite: int = 2
+    tournament: int = 3
+    crossover: str = "sbx"
+    crossover_rate: float = 0.9
+    sbx_eta: float = 15.0
+    blx_alpha: float = 0.5
+    mutation_sigma: float = 0.1
+    mutation_rate: float = 0.2
+    #: Put the paper's s into the initial population (off: a plain uniform start).
+    init_paper_s: bool = False
+    # Simulation
+    t_final: float = 5.0
+    dt: float = 1e-3
+    #: Gait data file (None: the embedded default data).
+    data: str | None = None
+    # Controller extensions (off = paper-faithful)
+    phase_reset: bool = False
+    stance_weighted: bool = False
+    controller: dict = field(default_factory=dict)
+    cost: dict = field(default_factory=dict)
+    # Refinement
+    refine_steps: int = 0
+    refine_lr: float = 0.05
+    refine_clip: float = 1.0
+    # Run
+    out: str = "runs/latest"
+    progress: bool = True
+    #: Devices to use (None: all visible).
+    devices: int | None = None
+
+    # ---- derived parameter objects -----------------------------------------------------
+    def cost_params(self) -> CostParams:
+        return CostParams(**self.cost)
+
+    def controller_params(self) -> ControllerParams:
+        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in self.controller.items()}
+        return ControllerParams(**kw, phase_reset=self.phase_reset,
+                                stance_weighted=self.stance_weighted)
+
+    def sim_params(self, t_final: float | None = None) -> SimParams:
+        return SimParams(dt=self.dt, t_final=self.t_final if t_final is None else float(t_final))
+
+    def ga_params(self, population: int | None = None):
+        from .ga import GAParams
+        return GAParams(population=self.population if population is None else population,
+                        lo=self.lo, hi=self.hi, dim=N_S, elite=self.elite,
+                        tournament=self.tournament, crossover=self.crossover,
+                        crossover_rate=self.crossover_rate, sbx_eta=self.sbx_eta,
+                        blx_alpha=self.blx_alpha, mutation_sigma=self.mutation_sigma,
+                        mutation_rate=self.mutation_rate)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["lo"], d["hi"] = list(self.lo), list(self.hi)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict, *, source: str = "config") -> "TrainConfig":
+        """A validated config from a full or partial dict (missing fields take the defaults)."""
+        return build_config(overrides=d, source=source, preset=d.get("preset", "default"))
+
+
+# --------------------------------------------------------------------------------------------
+# Presets. Tune the numbers here (the lead times the simulator and sets `quick`).
+# --------------------------------------------------------------------------------------------
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # CPU, <= 10 min on 2 cores with no flags. Measured (2 shared cores, dt 1 ms): about
+    # 120 simulated s per wall s, so 64 x 5 s x 20 generations = 6400 simulated s ~ 1-2 min of
+    # GA plus ~1 min of compilation. Room to grow; the lead tunes this after timing.
+    "quick": {"population": 64, "generations": 20, "t_final": 5.0},
+    # The full run of [KJ] §3 on one GPU: population 4096, 30 generations, t_f = 10 s.
+    "paper": {"population": 4096, "generations": 30, "t_final": 10.0, "elite": 16,
+              "tournament": 4},
+}
+PRESETS["default"] = dict(PRESETS["quick"])
+DEFAULT_PRESET = "default"
+
+_FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
+_CTRL_FIELDS = {f.name for f in dataclasses.fields(ControllerParams)} - {"phase_reset", "stance_weighted"}
+_COST_FIELDS = {f.name for f in dataclasses.fields(CostParams)}
+
+_INT = {"population", "generations", "seed", "elite", "tournament", "refine_steps"}
+_FLOAT = {"crossover_rate", "sbx_eta", "blx_alpha", "mutation_sigma", "mutation_rate", "t_final",
+          "dt", "refine_lr", "refine_clip"}
+_BOOL = {"init_paper_s", "phase_reset", "stance_weighted", "progress"}
+
+
+# --------------------------------------------------------------------------------------------
+# Loading
+# --------------------------------------------------------------------------------------------
+
+def load_config_file(path) -> dict[str, Any]:
+    """Read a TOML (``.toml``) or JSON (``.json``) config file into a dict (keys not yet checked)."""
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix not in (".toml", ".json"):
+        raise ConfigError(f"config file {p}: unknown format {suffix or '(no extension)'!r}, use .toml or .json")
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(f"config file {p}: no such file") from None
+    except OSError as e:
+        raise ConfigError(f"config file {p}: {e.strerror or e}") from None
+    try:
+        if suffix == ".toml":
+            d = tomllib.loads(raw.decode("utf-8"))
+        else:
+            d = json.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(f"config file {p}: cannot parse ({str(e).splitlines()[0]})") from None
+    if not isinstance(d, dict):
+        raise ConfigError(f"config file {p}: top level must be a table/object")
+    return d
+
+
+def build_config(*, preset: str | None = None, file_values: dict | None = None,
+                 overrides: dict | None = None, source: str = "config file") -> TrainConfig:
+    """Preset < file values < overrides (explicit flags), checked and validated."""
+    file_values = dict(file_values or {})
+    overrides = dict(overrides or {})
+    name = preset if preset is not None else file_values.get("preset", DEFAULT_PRESET)
+    if not isinstance(name, str) or name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r} (choose from {', '.join(sorted(PRESETS))})")
+    values: dict[str, Any] = {"preset": name, **PRESETS[name]}
+    for src, d in ((source, file_values), ("flags", overrides)):
+        _check_keys(d, src)
+        for k, v in d.items():
+            if k in ("cost", "controller"):
+                values[k] = {**values.get(k, {}), **v}
+            else:
+                values[k] = v
+    values["preset"] = name
+    cfg = TrainConfig(**_coerce(values))
+    validate(cfg)
+    return cfg
+
+
+def _check_keys(d: dict, source: str) -> None:
+    for k, v in d.items():
+        if k not in _FIELDS:
+            raise ConfigError(f"{source}: unknown key {k!r}")
+        if k in ("cost", "controller"):
+            if not isinstance(v, dict):
+                raise ConfigError(f"{source}: {k!r} must be a table of parameters")
+            allowed = _COST_FIELDS if k == "cost" else _CTRL_FIELDS
+            for kk in v:
+                if kk not in allowed:
+                    raise ConfigError(f"{source}: unknown key {k + '.' + kk!r}")
+
+
+def _coerce(values: dict) -> dict:
+    out = dict(values)
+    for k, v in values.items():
+        if k in _INT:
+            if isinstance(v, bool) or not (isinstance(v, int) or (isinstance(v, float) and v.is_integer())):
+                raise ConfigError(f"{k} must be an integer, got {v!r}")
+            out[k] = int(v)
+        elif k in _FLOAT:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ConfigError(f"{k} must be a number, got {v!r}")
+            out[k] = float(v)
+        elif k in _BOOL:
+            if not isinstance(v, bool):
+                raise ConfigError(f"{k} must be true or false, got {v!r}")
+        elif k in ("lo", "hi"):
+            out[k] = _bounds(k, v)
+        elif k == "devices" and v is not None:
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise ConfigError(f"devices must be an integer, got {v!r}")
+        elif k in ("data", "out") and v is not None:
+            if not isinstance(v, (str, Path)):
+                raise ConfigError(f"{k} must be a path string, got {v!r}")
+            out[k] = str(v)
+        elif k == "crossover" and not isinstance(v, str):
+            raise ConfigError(f"crossover must be 'sbx' or 'blx', got {v!r}")
+        elif k == "cost":
+            out[k] = {kk: _number(f"cost.{kk}", vv) for kk, vv in v.items()}
+        elif k == "controller":
+            out[k] = {kk: (_int_list(f"controller.{kk}", vv) if kk.endswith("_muscles")
+                           else _number(f"controller.{kk}", vv)) for kk, vv in v.items()}
+    return out
+
+
+def _number(name: str, v) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ConfigError(f"{name} must be a number, got {v!r}")
+    return float(v)
+
+
+def _int_list(name: str, v) -> tuple[int, ...]:
+    if not isinstance(v, (list, tuple)) or any(isinstance(x, bool) or not isinstance(x, int) or
+                                               not 0 <= x < N_S for x in v):
+        raise ConfigError(f"{name} must be a list of muscle indices 0..{N_S - 1}, got {v!r}")
+    return tuple(v)
+
+
+def _bounds(name: str, v) -> tuple[float, ...]:
+    if isinstance(v, bool):
+        raise ConfigError(f"{name} must be a number or a list of {N_S} numbers, got {v!r}")
+    if isinstance(v, (int, float)):
+        v = [v] * N_S
+    if not isinstance(v, (list, tuple)) or len(v) != N_S or \
+            any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v):
+        raise ConfigError(f"{name} must be a number or a list of {N_S} numbers, got {v!r}")
+    return tuple(float(x) for x in v)
+
+
+def validate(cfg: TrainConfig) -> TrainConfig:
+    """Raise ConfigError (one line) for the first invalid value."""
+    if cfg.population < 2:
+        raise ConfigError(f"population must be >= 2, got {cfg.population}")
+    if cfg.generations < 1:
+        raise ConfigError(f"generations must be >= 1, got {cfg.generations}")
+    if not (math.isfinite(cfg.t_final) and cfg.t_final > 0):
+        raise ConfigError(f"t_final must be > 0 s, got {cfg.t_final}")
+    if not (math.isfinite(cfg.dt) and 0 < cfg.dt <= 0.01):
+        raise ConfigError(f"dt must be in (0, 0.01] s, got {cfg.dt}")
+    if cfg.dt > cfg.t_final:
+        raise ConfigError(f"dt ({cfg.dt}) must not exceed t_final ({cfg.t_final})")
+    if cfg.seed < 0:
+        raise ConfigError(f"seed must be >= 0, got {cfg.seed}")
+    for name in ("lo", "hi"):
+        if not all(math.isfinite(x) for x in getattr(cfg, name)):
+            raise ConfigError(f"{name} must be finite")
+    for i, (a, b) in enumerate(zip(cfg.lo, cfg.hi)):
+        if not a < b:
+            raise ConfigError(f"inverted bounds: lo[{i}] = {a} >= hi[{i}] = {b}")
+    if min(cfg.lo) < 0:
+        raise ConfigError(f"lo must be >= 0 (s scales activations), got {min(cfg.lo)}")
+    if not 0 <= cfg.elite < cfg.population:
+        raise ConfigError(f"elite must be in [0, population), got {cfg.elite}")
+    if cfg.tournament < 1:
+        raise ConfigError(f"tournament must be >= 1, got {cfg.tournament}")
+    if cfg.crossover not in ("sbx", "blx"):
+        raise ConfigError(f"crossover must be 'sbx' or 'blx', got {cfg.crossover!r}")
+    for name in ("crossover_rate", "mutation_rate"):
+        v = getattr(cfg, name)
+        if not 0.0 <= v <= 1.0:
+            raise ConfigError(f"{name} must be in [0, 1], got {v}")
+    for name in ("mutation_sigma", "sbx_eta", "blx_alpha"):
+        v = getattr(cfg, name)
+        if not (math.isfinite(v) and v >= 0):
+            raise ConfigError(f"{name} must be >= 0, got {v}")
+    if cfg.refine_steps < 0:
+        raise ConfigError(f"refine_steps must be >= 0, got {cfg.refine_steps}")
+    if not (cfg.refine_lr > 0 and cfg.refine_clip > 0):
+        raise ConfigError("refine_lr and refine_clip must be > 0")
+    if cfg.devices is not None and cfg.devices < 1:
+        raise ConfigError(f"devices must be >= 1, got {cfg.devices}")
+    if not cfg.out:
+        raise ConfigError("out must be a directory path")
+    try:
+        cp = cfg.cost_params()
+        cfg.controller_params()
+    except TypeError as e:
+        raise ConfigError(f"bad cost/controller parameters: {e}") from None
+    for name in ("lam1", "lam2", "lam_fall"):
+        if not getattr(cp, name) >= 0:
+            raise ConfigError(f"cost.{name} must be >= 0, got {getattr(cp, name)}")
+    if not cp.alpha > 0:
+        raise ConfigError(f"cost.alpha must be > 0, got {cp.alpha}")
+    if not cp.y_down < cp.y_up:
+        raise ConfigError(f"cost.y_down ({cp.y_down}) must be below cost.y_up ({cp.y_up})")
+    return cfg

@@ -1,0 +1,66 @@
+"""Ground contact in JAX: the paper's nonlinear spring-damper with stick and slip.
+
+[KJ] §2.2: "The ground reaction is modeled as nonlinear spring-damper system without slipping.
+In case of slipping, dynamic frictional law is applied." We use the law of [GH10] (appendix),
+one contact point at the heel and one at the ball of each foot, with constants in
+:class:`jaxgait.params.ContactParams`:
+
+    vertical      F_y = k_y d (1 - ẏ / v_max,y),  d = penetration depth ≥ 0, F_y ≥ 0
+    stiction      F_s = -k_x Δx (1 + sgn(Δx) ẋ / v_max,x),  Δx = x - x_0 (x_0: touchdown anchor)
+    sliding       F_d = -μ_slide F_y tanh(ẋ / v_lim)
+
+Smoothing, so that gradients exist everywhere:
+
+* d = σ softplus(-y / σ) with σ = ``pen_smooth`` (0.2 mm): C∞ at touchdown.
+* F_x = w F_s + (1 - w) F_d with w = sigmoid((μ_stick F_y - |F_s|) / (ς μ_stick F_y + 1 N)),
+  ς = ``slip_smooth``: the stick -> slip switch of [GH10] made continuous.
+* sgn(ẋ) in sliding is tanh(ẋ / v_lim).
+* The anchor x_0 moves with the point while it slides (weight 1 - w) and is reset to the point
+  while out of contact (weight 1 - c, c = d / (d + 0.1 mm)); between these it is held.
+
+All functions are pure and vectorised over the 4 contact points.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .params import ContactParams
+
+
+def penetration(y, cp: ContactParams = ContactParams()):
+    """d = σ softplus(-y/σ): smooth penetration depth (m) of points at height y (m)."""
+    s = cp.pen_smooth
+    return s * jax.nn.softplus(-y / s)
+
+
+def contact_forces(pos, vel, anchor, body_weight, cp: ContactParams = ContactParams()):
+    """Ground reaction forces on the contact points.
+
+    Args:
+      pos:    (4, 2) world (x, y) of the points (m).
+      vel:    (4, 2) their velocities (m/s).
+      anchor: (4,)   stiction anchors x_0 (m).
+      body_weight: m g (N); the stiffnesses scale with it ([GH10]: k = 2 m g / 0.01 m, 2 m g / 0.1 m).
+    Returns:
+      force (4, 2) (F_x, F_y) on the points (N), and the stick weight w (4,).
+    """
+    ky = cp.ky_per_bw * body_weight
+    kx = cp.kx_per_bw * body_weight
+    d = penetration(pos[:, 1], cp)
+    fy = jnp.maximum(ky * d * (1.0 - vel[:, 1] / cp.vmax_y), 0.0)
+    dx = pos[:, 0] - anchor
+    f_stick = -kx * dx * (1.0 + jnp.tanh(dx / 1e-4) * vel[:, 0] / cp.vmax_x)
+    f_slide = -cp.mu_slide * fy * jnp.tanh(vel[:, 0] / cp.v_lim)
+    lim = cp.mu_stick * fy
+    w = jax.nn.sigmoid((lim - jnp.abs(f_stick)) / (cp.slip_smooth * lim + 1.0))
+    fx = w * f_stick + (1.0 - w) * f_slide
+    return jnp.stack([fx, fy], axis=-1), w
+
+
+def update_anchor(pos, vel, anchor, w, dt, cp: ContactParams = ContactParams()):
+    """x_0 ← c (x_0 + (1 - w) ẋ dt) + (1 - c) x, with c = d / (d + 0.1 mm) the contact weight."""
+    d = penetration(pos[:, 1], cp)
+    c = d / (d + 1e-4)
+    held = anchor + (1.0 - w) * vel[:, 0] * dt
+    return c * held + (1.0 - c) * pos[:, 0]

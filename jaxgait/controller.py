@@ -1,0 +1,120 @@
+"""The controller of [KJ] §2.4: scaled feed-forward activations plus trunk-pitch feedback.
+
+    u_d = diag(s) a_ff(φ) + (k_p (θ_pitch,des - θ_pitch) - b_p θ̇_pitch)
+
+a_ff(φ) is the estimated activation profile (:mod:`jaxgait.activations`) read at the leg's gait
+phase φ ∈ [0, 1) by periodic linear interpolation; the left leg runs half a cycle behind
+(φ_l = φ_r + 0.5). φ advances at the data's stride frequency.
+
+Which muscles the trunk term drives, and with which sign, the paper does not say. Here
+e = k_p (θ_des - θ_pitch) - b_p θ̇_pitch (θ_pitch = forward lean) drives the hip flexors with +e
+and the hip extensors with -e, each part clipped at zero (a muscle can only pull): a trunk that
+leans forward (e < 0) recruits gluteus, whose hip-extension moment rotates the trunk back over
+the stance leg; a trunk that leans back recruits iliopsoas. Both legs receive it in the
+paper-faithful configuration; ``stance_weighted`` (an extension) scales each leg's share by its
+vertical ground load, like the stance-leg hip feedback of [GH10].
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from .params import ControllerParams
+
+
+def sample_profile(profile: jnp.ndarray, phase: jnp.ndarray) -> jnp.ndarray:
+    """a_ff(φ): periodic linear interpolation of a (T, 9) profile sampled at pct 0..100.
+
+    ``profile[0]`` and ``profile[-1]`` are the same instant (0 % and 100 %). φ may have any
+    leading shape; returns (..., 9).
+    """
+    n = profile.shape[0] - 1
+    x = jnp.mod(phase, 1.0) * n
+    i0 = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, n - 1)
+    f = (x - i0)[..., None]
+    return (1.0 - f) * profile[i0] + f * profile[i0 + 1]
+
+
+#: The continuous controller gains (traced values, so a GA can tune them per individual).
+GAIN_NAMES = ("kp", "bp", "theta_des", "track_kp", "track_kd", "track_cv")
+
+
+def gains_from(cp: ControllerParams, genome_tail=None, tuned: tuple[str, ...] = ()) -> dict:
+    """The gains of ``cp`` as a dict of scalars, with the names in ``tuned`` taken from
+    ``genome_tail`` (the entries of the genome after the 9 scales), in that order."""
+    dtype = jnp.float32 if genome_tail is None else genome_tail.dtype
+    g = {k: jnp.asarray(getattr(cp, k), dtype) for k in GAIN_NAMES}
+    for i, k in enumerate(tuned):
+        g[k] = genome_tail[i]
+    return g
+
+
+def trunk_feedback(pitch, pitch_rate, g: dict):
+    """e = k_p (θ_pitch,des - θ_pitch) - b_p θ̇_pitch (dimensionless excitation)."""
+    return g["kp"] * (g["theta_des"] - pitch) - g["bp"] * pitch_rate
+
+
+def feedback_excitation(e, cp: ControllerParams = ControllerParams(), n_muscles: int = 9):
+    """The (9,) excitation added by the trunk term: +e on the flexor side, -e on the extensor side."""
+    u = jnp.zeros(n_muscles, dtype=jnp.result_type(e))
+    flex = jnp.maximum(e, 0.0)
+    ext = jnp.maximum(-e, 0.0)
+    for i in cp.flexor_muscles:
+        u = u.at[i].add(flex)
+    for i in cp.extensor_muscles:
+        u = u.at[i].add(ext)
+    return u
+
+
+#: The monoarticular (flexor side, extensor side) pair of each joint: hip, knee, ankle.
+JOINT_PAIRS = ((0, 1), (2, 3), (4, 5))
+
+
+def tracking_excitation(theta, theta_dot, ref, ref_dot, hip_weight, g: dict, cp: ControllerParams,
+                        pitch=0.0, pitch_rate=0.0, speed_error=0.0):
+    """The (2, 9) excitation of the joint-tracking extension.
+
+    e_j = k_t (θ_ref - θ) + d_t (θ̇_ref - θ̇) per leg and joint; +e_j drives the flexor of the
+    joint's monoarticular pair, -e_j its extensor. ``hip_weight`` (2,) scales the hip term.
+    With ``track_world_hip`` the hip coordinate is the thigh angle to the vertical
+    ψ = θ_hip - θ_pitch with target ψ_ref = θ_hip,data - θ_des + c_v (ẋ - v_data).
+    """
+    if cp.track_world_hip:
+        theta = theta.at[:, 0].add(-pitch)
+        theta_dot = theta_dot.at[:, 0].add(-pitch_rate)
+        ref = ref.at[:, 0].add(-g["theta_des"] + g["track_cv"] * speed_error)
+    e = g["track_kp"] * (ref - theta) + g["track_kd"] * (ref_dot - theta_dot)      # (2, 3)
+    e = e.at[:, 0].multiply(hip_weight)
+    u = jnp.zeros(theta.shape[:-1] + (9,), dtype=e.dtype)
+    for j, (fl, ex) in enumerate(JOINT_PAIRS):
+        u = u.at[:, fl].add(jnp.maximum(e[:, j], 0.0)).at[:, ex].add(jnp.maximum(-e[:, j], 0.0))
+    return u
+
+
+def excitation(s, profile, phase, pitch, pitch_rate, load_share, g: dict,
+               cp: ControllerParams = ControllerParams(), theta=None, theta_dot=None,
+               ref_profile=None, speed_error=0.0):
+    """u_d for both legs, (2, 9), clipped to [0, 1].
+
+    Args:
+      s: (9,) scale vector (shared by both legs).
+      profile: (T, 9) feed-forward activation a_ff over the cycle.
+      phase: (2,) gait phase of the right and left leg.
+      pitch, pitch_rate: trunk forward lean (rad) and its rate (rad/s).
+      load_share: (2,) vertical load share of each leg (used by the extensions only).
+      g: the gains (:func:`gains_from`).
+      theta, theta_dot: (2, 3) joint angles and velocities; ref_profile: (T, 6) the data's
+        angles and velocities; speed_error: ẋ - v_data (tracking extension only).
+    """
+    ff = s[None, :] * sample_profile(profile, phase)
+    fb = feedback_excitation(trunk_feedback(pitch, pitch_rate, g), cp, profile.shape[-1])
+    if cp.stance_weighted:
+        fb = load_share[:, None] * fb[None, :] * 2.0
+    else:
+        fb = jnp.broadcast_to(fb, ff.shape)
+    u = ff + fb
+    if cp.tracking:
+        ref = sample_profile(ref_profile, phase)                 # (2, 6): angles, velocities
+        hip_w = (1.0 - load_share) if cp.stance_weighted else jnp.ones_like(phase)
+        u = u + tracking_excitation(theta, theta_dot, ref[:, :3], ref[:, 3:], hip_w, g, cp,
+                                    pitch, pitch_rate, speed_error)
+    return jnp.clip(u, 0.0, 1.0)

@@ -1,0 +1,39 @@
+"""The GA cost of [KJ] §2.4, from a rollout :class:`~jaxgait.summary.Summary`.
+
+    C = λ1 (x_c,trunk(t_f) - l_dist)²
+      + λ2 mean_t[exp(α(y_c,trunk - y_o^u)) + exp(-α(y_c,trunk - y_o^d))]
+      + λ_fall (1 - t_fall / t_f)
+
+with l_dist = v_data t_f. y_o^u and y_o^d are taken relative to the initial trunk COM height.
+The barrier is a time average ([not in paper]: the paper does not say whether it is taken at t_f;
+averaging penalises a dip at any time). The exponents are clipped at ``exp_clip`` so that the
+cost of a fallen or diverged individual is large and finite, never inf or NaN; non-finite
+inputs are replaced by the worst value.
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from .params import CostParams
+from .summary import Summary
+
+#: The cost assigned to an individual whose summary is not finite.
+WORST_COST = 1e6
+
+
+def barrier(y, y_init, cp: CostParams = CostParams()):
+    """exp(α(y - y_o^u)) + exp(-α(y - y_o^d)), with y_o^{u,d} = y_init + offsets; clipped exponents."""
+    up = jnp.minimum(cp.alpha * (y - (y_init + cp.y_up)), cp.exp_clip)
+    down = jnp.minimum(-cp.alpha * (y - (y_init + cp.y_down)), cp.exp_clip)
+    return jnp.exp(up) + jnp.exp(down)
+
+
+def cost(summary: Summary, l_dist, cp: CostParams = CostParams()):
+    """C per individual, shape like ``summary.x_final``. Finite for every input."""
+    t_f = summary.t_final
+    dist = cp.lam1 * (summary.x_final - l_dist) ** 2
+    bar = cp.lam2 * summary.barrier_mean
+    fall = cp.lam_fall * (1.0 - summary.fall_time / t_f)
+    c = dist + bar + fall
+    bad = ~jnp.isfinite(c) | summary.diverged
+    return jnp.where(bad, WORST_COST, jnp.minimum(c, WORST_COST))

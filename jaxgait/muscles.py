@@ -1,0 +1,151 @@
+"""Hill-type muscle-tendon units of [KJ] §2.2 (Tables 1-2), as pure jittable functions.
+
+Angle convention of the project (radians): θ = (θ_hip, θ_knee, θ_ankle) with hip flexion +,
+knee flexion + and ankle dorsiflexion +. The hip angle is the thigh relative to the trunk.
+
+Table 2 of the paper is written for a knee angle θ_k that is negative in flexion (the OpenSim
+sign): only then do rows 3 (BFSH) and 4 (vasti) act as knee flexor and extensor over the whole
+walking range. :func:`mtc_length` therefore evaluates Table 2 at θ_k = -θ_knee. Two slips of
+Table 2 are fixed (docs/parameters.md):
+
+* row 8 uses θ_o,7; it should be θ_o,8 (both are π/6, so the numbers do not change);
+* row 9 reads cos(θ_a - θ_o,9); with θ_o,9 = π/2 that makes gastrocnemius a dorsiflexor. Rows 5
+  and 6 use θ_a + θ_o, and so does the fixed row 9, which then matches soleus (row 6) at the
+  ankle, as a plantarflexor.
+
+Moment arms are M(θ) = -∂l_MTC/∂θ (``jax.jacfwd``; no hand-written derivative), so that the
+joint torques are τ = Mᵀ F_SE with τ positive towards positive angles (virtual work).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .params import ActivationParams, MuscleParams
+
+
+def _p(mp: MuscleParams):
+    a = mp.arrays()
+    return {k: jnp.asarray(v) for k, v in a.items()}
+
+
+def mtc_length(theta: jnp.ndarray, mp: MuscleParams = MuscleParams()) -> jnp.ndarray:
+    """l_MTC(θ) = l_slack + l_opt + f(θ, θ_o) of Table 2.
+
+    Args:
+      theta: (..., 3) joint angles (hip, knee, ankle), rad, project convention.
+    Returns:
+      (..., 9) muscle-tendon lengths (m).
+    """
+    p = _p(mp)
+    to = p["theta_o"]
+    th, tk_proj, ta = theta[..., 0], theta[..., 1], theta[..., 2]
+    tk = -tk_proj  # Table 2's knee angle is negative in flexion
+    rh, rk, rb, rta, ra = mp.r_hip, mp.r_knee, mp.r_knee_bi, mp.r_ta, mp.r_ankle
+    knee_bi = rb * (1.0 - jnp.cos(tk))
+    f = jnp.stack(
+        [
+            -rh * (th - to[0]),
+            +rh * (th - to[1]),
+            +rk * jnp.cos(tk - to[2]),
+            -rk * jnp.cos(tk - to[3]),
+            +rta * jnp.cos(ta + to[4]),
+            -ra * jnp.cos(ta + to[5]),
+            -rh * (th - to[6]) + knee_bi,
+            +rh * (th - to[7]) - knee_bi,    # Table 2 prints θ_o,7 here (slip; equal values)
+            -ra * jnp.cos(ta + to[8]) - knee_bi,  # Table 2 prints θ_a - θ_o,9 (sign slip)
+        ],
+        axis=-1,
+    )
+    return p["l_slack"] + p["l_opt"] + f
+
+
+def moment_arms(theta: jnp.ndarray, mp: MuscleParams = MuscleParams()) -> jnp.ndarray:
+    """M(θ) = -∂l_MTC/∂θ, shape (9, 3) for one leg's θ of shape (3,) (``jax.jacfwd``)."""
+    return -jax.jacfwd(lambda t: mtc_length(t, mp))(theta)
+
+
+def mtc_velocity(theta: jnp.ndarray, theta_dot: jnp.ndarray, mp: MuscleParams = MuscleParams()):
+    """(l_MTC, l̇_MTC) = (f(θ), ∇_θ f · θ̇) via one ``jax.jvp``; θ, θ̇ of shape (3,)."""
+    return jax.jvp(lambda t: mtc_length(t, mp), (theta,), (theta_dot,))
+
+
+def force_length(l_ce: jnp.ndarray, mp: MuscleParams = MuscleParams()) -> jnp.ndarray:
+    """f_l(l_CE) = exp(c |(l_CE - l_opt) / (l_opt w)|³), c = ln 0.05."""
+    l_opt = _p(mp)["l_opt"]
+    return jnp.exp(mp.c * jnp.abs((l_ce - l_opt) / (l_opt * mp.width)) ** 3)
+
+
+def force_velocity(v_ce: jnp.ndarray, mp: MuscleParams = MuscleParams()) -> jnp.ndarray:
+    """f_v(l̇_CE), both branches of [KJ]; v_max = -12 l_opt (shortening negative).
+
+        f_v = (v_max - v) / (v_max + K v)                      v < 0 (shortening), clipped ≥ 0
+        f_v = N + (N - 1) (v_max + v) / (7.56 K v - v_max)     v ≥ 0 (lengthening)
+    """
+    vmax = -mp.vmax_factor * _p(mp)["l_opt"]
+    K, N = mp.K, mp.N
+    v_s = jnp.minimum(v_ce, 0.0)
+    v_l = jnp.maximum(v_ce, 0.0)
+    short = (vmax - v_s) / (vmax + K * v_s)
+    leng = N + (N - 1.0) * (vmax + v_l) / (7.56 * K * v_l - vmax)
+    return jnp.where(v_ce < 0.0, jnp.maximum(short, 0.0), leng)
+
+
+def force_velocity_max(mp: MuscleParams = MuscleParams()) -> float:
+    """Lengthening asymptote lim_{v→∞} f_v = N + (N - 1) / (7.56 K)."""
+    return mp.N + (mp.N - 1.0) / (7.56 * mp.K)
+
+
+def force_velocity_inverse(r: jnp.ndarray, mp: MuscleParams = MuscleParams(),
+                           margin: float = 1e-3) -> jnp.ndarray:
+    """f_v⁻¹(r): the CE velocity at which f_v = r (m/s).
+
+    r is clipped to [0, (1 - margin) f_v,max] so that the lengthening branch stays finite.
+        r < 1:  v = v_max (1 - r) / (1 + K r)
+        r ≥ 1:  v = v_max (r - 1) / (7.56 K (r - N) - (N - 1))
+    """
+    vmax = -mp.vmax_factor * _p(mp)["l_opt"]
+    K, N = mp.K, mp.N
+    r = jnp.clip(r, 0.0, (1.0 - margin) * force_velocity_max(mp))
+    r_s = jnp.minimum(r, 1.0)
+    r_l = jnp.maximum(r, 1.0)
+    v_short = vmax * (1.0 - r_s) / (1.0 + K * r_s)
+    v_long = vmax * (r_l - 1.0) / (7.56 * K * (r_l - N) - (N - 1.0))
+    return jnp.where(r < 1.0, v_short, v_long)
+
+
+def tendon_force(l_se: jnp.ndarray, mp: MuscleParams = MuscleParams()) -> jnp.ndarray:
+    """F_SE(l_SE) = F_max ((l_SE - l_slack) / (ε l_slack))² for l_SE > l_slack, else 0."""
+    p = _p(mp)
+    strain = jnp.maximum(l_se - p["l_slack"], 0.0) / (mp.ref_strain * p["l_slack"])
+    return p["f_max"] * strain**2
+
+
+def tendon_length_from_x(x: jnp.ndarray, mp: MuscleParams = MuscleParams()) -> jnp.ndarray:
+    """l_SE = l_slack + ε l_slack √x, the inverse of x = F_SE / F_max."""
+    l_slack = _p(mp)["l_slack"]
+    return l_slack + mp.ref_strain * l_slack * jnp.sqrt(jnp.maximum(x, 0.0))
+
+
+def x_upper_bound(l_mtc: jnp.ndarray, mp: MuscleParams = MuscleParams()) -> jnp.ndarray:
+    """The QP's upper bound ((l_MTC - l_slack) / (ε l_slack))², 0 when l_MTC ≤ l_slack."""
+    l_slack = _p(mp)["l_slack"]
+    return (jnp.maximum(l_mtc - l_slack, 0.0) / (mp.ref_strain * l_slack)) ** 2
+
+
+def activation_rate(a: jnp.ndarray, u: jnp.ndarray, ap: ActivationParams = ActivationParams()):
+    """ȧ = (u - (β + (1 - β) u) a) / τ_act  ([KJ] Eq. 1, after [Z89])."""
+    return (u - (ap.beta + (1.0 - ap.beta) * u) * a) / ap.tau_act
+
+
+def activation_step(a, u, dt, ap: ActivationParams = ActivationParams()):
+    """Exact step of the activation ODE for u held over dt (it is linear in a), then a ∈ [δ, 1].
+
+    With k = (β + (1 - β) u)/τ_act and a_∞ = u / (β + (1 - β) u):
+    a(t + dt) = a_∞ + (a - a_∞) exp(-k dt). Unconditionally stable for any dt.
+    """
+    u = jnp.clip(u, 0.0, 1.0)
+    denom = ap.beta + (1.0 - ap.beta) * u
+    a_inf = u / denom
+    a_new = a_inf + (a - a_inf) * jnp.exp(-denom / ap.tau_act * dt)
+    return jnp.clip(a_new, ap.delta, 1.0)

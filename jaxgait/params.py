@@ -1,0 +1,312 @@
+"""The one parameter module of jaxgait.
+
+Every constant of the model lives here, in a frozen dataclass, with its source. Where the paper
+(Kim & Jo, "Simulation of human locomotion using a musculoskeletal model", KAIST) gives a number
+it is used as printed; where it is silent, the value is taken from a cited source and marked
+``[not in paper]``. ``docs/parameters.md`` lists the same choices in prose.
+
+References
+----------
+* [KJ]   Kim T., Jo S., Simulation of human locomotion using a musculoskeletal model (KAIST).
+* [GH10] Geyer H., Herr H. (2010) A muscle-reflex model that encodes principles of legged
+         mechanics produces human walking dynamics and muscle activities. IEEE TNSRE 18(3):263-273.
+* [vSB93] van Soest A.J., Bobbert M.F. (1993) The contribution of muscle properties in the
+         control of explosive movements. Biol Cybern 69:195-204.
+* [Z89]  Zajac F.E. (1989) Muscle and tendon: properties, models, scaling, and application to
+         biomechanics and motor control. Crit Rev Biomed Eng 17:359-411.
+* [W09]  Winter D.A. (2009) Biomechanics and Motor Control of Human Movement, 4th ed., Wiley,
+         Table 4.1 (anthropometry) and Appendix A (the gait trial).
+* [P92]  Perry J. (1992) Gait Analysis: Normal and Pathological Function, SLACK.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# --------------------------------------------------------------------------------------------
+# Muscles
+# --------------------------------------------------------------------------------------------
+
+#: Muscle names in the order of the paper's Table 1 / Table 2 (index i = 1..9 -> 0..8).
+#: The names follow from Table 2's signs in the project's angle convention (hip flexion +,
+#: knee flexion +, ankle dorsiflexion +; see :mod:`jaxgait.muscles`). Rows 7 and 8 are rectus
+#: femoris (hip flexor + knee extensor) and hamstrings (hip extensor + knee flexor): the knee term
+#: 0.06(1 - cos θ_k) is even in θ_k, so no angle convention can make row 7 a knee flexor. Their
+#: Table 1 values also match [GH10]'s HAM (F_max 3000 N, l_opt 0.10 m, l_slack 0.31 m) for row 8.
+MUSCLE_NAMES: tuple[str, ...] = (
+    "iliopsoas",          # 1  HFL in [GH10]: hip flexor
+    "gluteus",            # 2  GLU: hip extensor
+    "biceps_femoris_sh",  # 3  BFSH: knee flexor
+    "vasti",              # 4  VAS: knee extensor
+    "tibialis_anterior",  # 5  TA: ankle dorsiflexor
+    "soleus",             # 6  SOL: ankle plantarflexor
+    "rectus_femoris",     # 7  RF: hip flexor, knee extensor
+    "hamstrings",         # 8  HAM: hip extensor, knee flexor
+    "gastrocnemius",      # 9  GAS: knee flexor, ankle plantarflexor
+)
+MUSCLE_SHORT: tuple[str, ...] = ("HFL", "GLU", "BFSH", "VAS", "TA", "SOL", "RF", "HAM", "GAS")
+N_MUSCLES = 9
+JOINT_NAMES: tuple[str, ...] = ("hip", "knee", "ankle")
+N_JOINTS = 3
+
+#: Expected sign of each muscle's moment arm (rows: muscles, cols: hip, knee, ankle) in the
+#: project convention: +1 the muscle moves the joint towards a positive angle (flexion /
+#: dorsiflexion), -1 towards a negative one, 0 it does not cross the joint.
+ANATOMICAL_ACTION = np.array(
+    [
+        [+1, 0, 0],   # iliopsoas: hip flexion
+        [-1, 0, 0],   # gluteus: hip extension
+        [0, +1, 0],   # BFSH: knee flexion
+        [0, -1, 0],   # vasti: knee extension
+        [0, 0, +1],   # tibialis anterior: dorsiflexion
+        [0, 0, -1],   # soleus: plantarflexion
+        [+1, -1, 0],  # rectus femoris: hip flexion, knee extension
+        [-1, +1, 0],  # hamstrings: hip extension, knee flexion
+        [0, +1, -1],  # gastrocnemius: knee flexion, plantarflexion
+    ],
+    dtype=np.int8,
+)
+
+
+@dataclass(frozen=True)
+class MuscleParams:
+    """Hill-type muscle-tendon unit parameters, per muscle (shape (9,)) and shared constants.
+
+    Symbols: F_max (``f_max``), l_opt (``l_opt``), l_slack (``l_slack``), θ_o (``theta_o``),
+    w (``width``), c, v_max = 12 l_opt (``vmax_factor``), K, N, ε (``ref_strain``).
+    """
+
+    # Table 1 of [KJ], as printed.
+    f_max: tuple[float, ...] = (3000.0, 2000.0, 400.0, 6000.0, 1000.0, 5000.0, 1000.0, 3000.0, 1500.0)
+    l_opt: tuple[float, ...] = (0.11, 0.11, 0.13, 0.08, 0.06, 0.04, 0.08, 0.10, 0.05)
+    l_slack: tuple[float, ...] = (0.10, 0.13, 0.10, 0.23, 0.24, 0.26, 0.35, 0.31, 0.40)
+    theta_o: tuple[float, ...] = (
+        math.pi / 6, math.pi / 6, math.pi / 9, math.pi / 3, 5 * math.pi / 9,
+        math.pi / 2, math.pi / 6, math.pi / 6, math.pi / 2,
+    )
+    #: Table 2 of [KJ]: lever lengths (m) of the linear hip terms and the cosine knee/ankle terms.
+    r_hip: float = 0.08
+    r_knee: float = 0.06
+    r_knee_bi: float = 0.06
+    r_ta: float = 0.03
+    r_ankle: float = 0.06
+    #: c = ln(0.05) in [KJ]: f_l = 0.05 at |l_CE - l_opt| = w l_opt.
+    c: float = math.log(0.05)
+    #: w, width of f_l.  [not in paper] 0.56 from [GH10] (Table: "w = 0.56"), also [vSB93].
+    width: float = 0.56
+    #: |v_max| = 12 l_opt per second, [KJ] ("v_max set to -12 l_opt"); shortening is negative.
+    vmax_factor: float = 12.0
+    #: K, curvature constant, [KJ]: 5.
+    K: float = 5.0
+    #: N, eccentric force enhancement at l̇_CE = -v_max, [KJ]: 1.5.
+    N: float = 1.5
+    #: ε, SE strain at F_max.  [not in paper] 0.04 from [GH10] ("ε_ref = 0.04"); [Z89] gives 0.033.
+    ref_strain: float = 0.04
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(getattr(self, k), dtype=np.float64)
+                for k in ("f_max", "l_opt", "l_slack", "theta_o")}
+
+
+@dataclass(frozen=True)
+class ActivationParams:
+    """Activation dynamics of [KJ] Eq. (1) (after [Z89]):
+
+        ȧ = (u - (β + (1 - β) u) a) / τ_act,   δ ≤ a ≤ 1.
+    """
+
+    #: τ_act (s). [not in paper] 15 ms, inside the 12-20 ms range given by [Z89].
+    tau_act: float = 0.015
+    #: β = τ_act / τ_deact. [not in paper] 0.25 ([Z89]: deactivation about 4x slower), τ_deact = 60 ms.
+    beta: float = 0.25
+    #: δ, baseline activation. [not in paper] 0.01, the pre-stimulation of [GH10].
+    delta: float = 0.01
+
+
+# --------------------------------------------------------------------------------------------
+# Body (Winter 2009 Table 4.1 anthropometry)
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class BodyParams:
+    """Segment data as fractions of body mass M and height H, from [W09] Table 4.1.
+
+    Lengths: thigh = greater trochanter -> femoral condyles (0.530 H - 0.285 H), leg = femoral
+    condyles -> medial malleolus (0.285 H - 0.039 H), HAT = greater trochanter -> glenohumeral
+    joint (0.818 H - 0.530 H), ankle height 0.039 H, foot length 0.152 H.
+    COM positions are fractions of segment length from the proximal end, ρ the radius of gyration
+    about the COM as a fraction of segment length.
+    """
+
+    #: Body mass (kg): the Winter (2009) appendix subject.
+    mass: float = 56.7
+    #: Height (m). [not in the Winter tables] default 1.65 m; scaled anthropometry follows H.
+    height: float = 1.65
+    mass_frac: dict = field(default_factory=lambda: {"hat": 0.678, "thigh": 0.100, "shank": 0.0465, "foot": 0.0145})
+    len_frac: dict = field(default_factory=lambda: {"hat": 0.288, "thigh": 0.245, "shank": 0.246,
+                                                    "foot": 0.152, "ankle_height": 0.039})
+    com_frac: dict = field(default_factory=lambda: {"hat": 0.626, "thigh": 0.433, "shank": 0.433, "foot": 0.50})
+    gyr_frac: dict = field(default_factory=lambda: {"hat": 0.496, "thigh": 0.323, "shank": 0.302, "foot": 0.475})
+    #: Heel and ball contact points relative to the ankle, as fractions of foot length:
+    #: heel 0.19 foot-lengths behind the ankle, ball (metatarsal heads) 0.81 - 0.19 ahead
+    #: [not in paper; the foot segment of [W09] spans heel to toe with the ankle ~19 % from the heel].
+    heel_back_frac: float = 0.19
+    ball_fwd_frac: float = 0.60
+
+    def segment_lengths(self) -> dict[str, float]:
+        return {k: v * self.height for k, v in self.len_frac.items()}
+
+    def segment_masses(self) -> dict[str, float]:
+        return {k: v * self.mass for k, v in self.mass_frac.items()}
+
+
+@dataclass(frozen=True)
+class JointLimitParams:
+    """Soft passive joint limits (torque = -k (θ - θ_lim) - d θ̇ past the limit, then zero).
+
+    [not in paper] Modelled after [GH10]'s soft limits (knee hyperextension at 0°, ankle and hip
+    ranges): k = 17.2 N·m/deg ≈ 985 N·m/rad and damping 0.1 N·m·s/deg ≈ 5.7 N·m·s/rad ([GH10]
+    appendix: "k = 0.3 N·m/deg, w_max = 1°/s" on the soft stop is the same order). Angles in the
+    project convention (deg): (lower, upper).
+    """
+
+    hip: tuple[float, float] = (-40.0, 120.0)
+    knee: tuple[float, float] = (0.0, 140.0)
+    ankle: tuple[float, float] = (-45.0, 30.0)
+    stiffness: float = 985.0  # N·m/rad
+    damping: float = 5.7      # N·m·s/rad
+
+
+@dataclass(frozen=True)
+class ContactParams:
+    """Ground contact of [KJ] §2.2 ("nonlinear spring-damper without slipping; dynamic friction
+    once it slips"), implemented with the law of [GH10] (appendix, ground contact):
+
+        F_y = -k_y Δy (1 - ẏ / v_max,y)          (only while Δy < 0, F_y ≥ 0),
+        F_x = -k_x Δx (1 - ẋ / v_max,x)          (stiction: spring to the touchdown point),
+        F_x = -μ_slide F_y · sgn(ẋ)              (sliding, once |F_x| > μ_stick F_y).
+
+    [not in paper] Constants from [GH10] / its published parameter script: k_y = 2 m g / 0.01 m,
+    k_x = 2 m g / 0.1 m (per contact point, scaled by body weight), v_max = 0.03 m/s,
+    μ_stick = 0.9, μ_slide = 0.8, v_lim = 0.01 m/s.  Smoothing for gradients: see
+    :mod:`jaxgait.contact`.
+    """
+
+    ky_per_bw: float = 2.0 / 0.01
+    kx_per_bw: float = 2.0 / 0.1
+    vmax_y: float = 0.03
+    vmax_x: float = 0.03
+    mu_stick: float = 0.9
+    mu_slide: float = 0.8
+    v_lim: float = 0.01
+    #: Smoothing width of the stick/slip switch, as a fraction of μ_stick F_y.
+    slip_smooth: float = 0.05
+    #: Penetration smoothing length (m) of the softplus used for Δy (gradients at touchdown).
+    pen_smooth: float = 2e-4
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Trunk-pitch feedback of [KJ] §2.4:
+
+        u_d = diag(s) a_ff(φ) + (k_p (θ_pitch,des - θ_pitch) - b_p θ̇_pitch).
+
+    [not in paper] The paper gives no k_p, b_p or θ_des and does not say which muscles the term
+    drives. Choice: the feedback e = k_p (θ_des - θ_pitch) - b_p θ̇_pitch (θ_pitch = forward lean
+    of the trunk, rad) is added to the hip flexors (iliopsoas, +e) and subtracted for the hip
+    extensors (gluteus, -e) of both legs, each side clipped at zero: a trunk leaning forward
+    (e < 0) recruits gluteus, which extends the hip and pulls the trunk back. Gains follow the
+    order of [GH10]'s stance trunk reflex (k_p = 1.91 / rad, k_d = 0.2 s / rad).
+    """
+
+    kp: float = 1.91
+    bp: float = 0.20
+    theta_des: float = math.radians(6.0)
+    #: Muscles that receive +e (flexor side) and -e (extensor side).
+    flexor_muscles: tuple[int, ...] = (0,)
+    extensor_muscles: tuple[int, ...] = (1,)
+    #: Extension (off in the paper-faithful configuration): weight the trunk feedback by the
+    #: leg's share of vertical ground load (stance-leg hip feedback, as in [GH10]).
+    stance_weighted: bool = False
+    #: Extension (off in the paper-faithful configuration): reset the leg's phase to 0 at its
+    #: heel strike.
+    phase_reset: bool = False
+    #: Extension (off in the paper-faithful configuration): joint-angle tracking of the gait data through the
+    #: monoarticular agonist/antagonist pairs (hip: iliopsoas/gluteus, knee: BFSH/vasti, ankle:
+    #: tibialis anterior/soleus). Per joint j: e_j = k_t (θ_data,j(φ) - θ_j) + d_t (θ̇_data,j(φ) - θ̇_j),
+    #: +e_j to the flexor/dorsiflexor, -e_j to the extensor/plantarflexor (clipped at 0). With
+    #: ``stance_weighted`` the stance hip does trunk control instead of hip tracking, as in
+    #: SIMBICON (Yin, Loken & van de Panne 2007) and the stance hip reflex of [GH10].
+    tracking: bool = False
+    track_kp: float = 5.0
+    track_kd: float = 0.5
+    #: With tracking: the hip tracks the thigh's angle to the vertical (world frame, the data's
+    #: hip angle minus θ_pitch,des) instead of the hip angle relative to the trunk (SIMBICON).
+    track_world_hip: bool = True
+    #: With tracking: SIMBICON velocity feedback on the hip target, + c_v (ẋ - v_data) rad.
+    track_cv: float = 0.0
+    #: Names of gains (from controller.GAIN_NAMES) that the genome carries after the 9 scales,
+    #: so that the GA tunes them too (empty = the paper: only s is tuned).
+    tuned: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class CostParams:
+    """Cost of [KJ] §2.4:
+
+        C = λ1 (x_c,trunk(t_f) - l_dist)² + λ2 mean_t[exp(α(y_c,trunk - y_o^u)) + exp(-α(y_c,trunk - y_o^d))]
+            + λ_fall (1 - t_fall / t_f).
+
+    [not in paper] The barrier is averaged over the whole trajectory (the paper does not say
+    whether at t_f; the time average penalises a fall at any moment). l_dist = v_data t_f.
+    y_o^u, y_o^d are offsets from the initial trunk COM height (m). λ_fall is the project's
+    addition so that a fallen individual's cost is finite, large and ordered by survival time.
+    """
+
+    lam1: float = 1.0
+    lam2: float = 1.0
+    alpha: float = 40.0
+    y_up: float = 0.10
+    y_down: float = -0.12
+    lam_fall: float = 100.0
+    exp_clip: float = 30.0
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """Integration and safety settings of the rollout (see :mod:`jaxgait.simulation`)."""
+
+    dt: float = 1e-3
+    t_final: float = 5.0
+    #: "implicit" (default): mjx.forward, then Euler linearly implicit in the velocity-dependent
+    #: contact and joint-limit forces; "mjx_euler": plain mjx.step (explicit in those forces;
+    #: needs dt ≲ 0.2 ms with the [GH10] contact damping).
+    integrator: str = "implicit"
+    #: Record every ``decimation`` steps when a trajectory is requested.
+    decimation: int = 10
+    #: Fall detection: trunk COM below this fraction of its initial height.
+    fall_height_frac: float = 0.65
+    #: Joint far out of range: beyond the soft limit by this many degrees.
+    joint_margin_deg: float = 30.0
+
+
+def replace(obj, **changes):
+    """``dataclasses.replace`` re-exported, so users write ``params.replace(p, kp=2.0)``."""
+    return dataclasses.replace(obj, **changes)
+
+
+@dataclass(frozen=True)
+class EstimationParams:
+    """Activation estimation of [KJ] §2.3.
+
+    γ, the weight of the regulariser γ‖x‖² of the QP. [not in paper] γ = 1 (N·m)²: with
+    ‖A‖ ~ F_max r ~ 10² N·m the torque fit stays within ~1 N·m while x is kept small.
+    ``active_fraction``: a muscle is "active" where a > this fraction of its peak over the cycle
+    (the rule used for the EMG on/off agreement score; fixed before looking at the scores).
+    """
+
+    gamma: float = 1.0
+    active_fraction: float = 0.2

@@ -1,0 +1,44 @@
+"""The per-individual result of a rollout (a pytree; batched along a leading population axis)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Summary:
+    """What :meth:`jaxgait.simulation.Simulator.evaluate` returns, per individual.
+
+    Shapes are per individual; a population adds a leading axis P.
+
+    Attributes:
+      x_final:      ()   trunk COM x at t_f, x_c,trunk(t_f) (m); frozen at the fall if it fell.
+      y_min, y_max: ()   min / max trunk COM height y_c,trunk over the run (m).
+      y_init:       ()   initial trunk COM height (m), the reference of y_o^u, y_o^d.
+      x_init:       ()   initial trunk COM x (m); distance = x_final - x_init.
+      barrier_mean: ()   time mean of exp(α(y - y_init - y_o^u)) + exp(-α(y - y_init - y_o^d)).
+      fall_time:    ()   time of fall or divergence (s); t_f if it did not fall.
+      fallen:       ()   bool, trunk too low or a joint far out of range.
+      diverged:     ()   bool, a non-finite state appeared (the individual was frozen).
+      heel_strikes: (2,) int, heel strikes of the right and left foot.
+      mean_speed:   ()   mean forward speed of the trunk COM up to t_f or the fall (m/s).
+      t_final:      ()   simulated horizon t_f (s).
+      trajectory:   dict of decimated arrays (time, qpos, act, grf, ...) or None.
+    """
+
+    x_final: jax.Array
+    y_min: jax.Array
+    y_max: jax.Array
+    y_init: jax.Array
+    x_init: jax.Array
+    barrier_mean: jax.Array
+    fall_time: jax.Array
+    fallen: jax.Array
+    diverged: jax.Array
+    heel_strikes: jax.Array
+    mean_speed: jax.Array
+    t_final: jax.Array
+    trajectory: dict | None = field(default=None)
