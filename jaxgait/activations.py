@@ -164,16 +164,16 @@ def agreement_scores(a, pct, emg_timing, active_fraction: float = EstimationPara
     on = emg_on_mask(emg_timing, p)                      # (9, T)
     active = (a > f * a.max(axis=0)[None, :]).T          # (9, T)
     w = _cycle_weights(p)
-    w = w / w.sum()
-    score = ((active == on) * w[None, :]).sum(axis=1)
+    total = w.sum()
+    score = ((active == on) * w[None, :]).sum(axis=1) / total   # exactly 1.0 where all agree
     names = list(MUSCLE_NAMES)
     return {
         "rule": AGREEMENT_RULE,
         "active_fraction": f,
         "per_muscle": {m: float(s) for m, s in zip(names, score)},
         "mean": float(score.mean()),
-        "active_share": {m: float(s) for m, s in zip(names, (active * w).sum(axis=1))},
-        "emg_share": {m: float(s) for m, s in zip(names, (on * w).sum(axis=1))},
+        "active_share": {m: float(s) for m, s in zip(names, (active * w).sum(axis=1) / total)},
+        "emg_share": {m: float(s) for m, s in zip(names, (on * w).sum(axis=1) / total)},
     }
 
 
@@ -251,6 +251,8 @@ def run(data=None, out=DEFAULT_OUT, *, mp: MuscleParams = MuscleParams(),
         "agreement": {m: round(v, 6) for m, v in scores["per_muscle"].items()},
         "mean_agreement": round(scores["mean"], 6),
         "target_mean_agreement": TARGET_MEAN_AGREEMENT,
+        "baseline_never_active_mean_agreement": round(
+            agreement_scores(np.zeros_like(right), gait.pct, emg, ep.active_fraction)["mean"], 6),
         "active_share": {m: round(v, 6) for m, v in scores["active_share"].items()},
         "emg_share": {m: round(v, 6) for m, v in scores["emg_share"].items()},
         "peak_activation": dict(zip(MUSCLE_NAMES, right.max(axis=0).tolist())),
@@ -313,11 +315,12 @@ def main(argv=None) -> int:
         return 2
     clip = rec["clip"]
     print(f"mean EMG agreement (right leg, rule a > {rec['rule']['active_fraction']:g} x peak): "
-          f"{rec['mean_agreement']:.3f} (target >= {TARGET_MEAN_AGREEMENT})")
+          f"{rec['mean_agreement']:.3f} (target >= {TARGET_MEAN_AGREEMENT}; a never-active profile "
+          f"scores {rec['baseline_never_active_mean_agreement']:.3f})")
     print("agreement per muscle: " + ", ".join(f"{m} {v:.2f}" for m, v in rec["agreement"].items()))
     print(f"clip rate: {100 * clip['total']:.1f} % of muscle-frames "
           f"(below delta {100 * clip['below_delta_total']:.1f} %, above 1 {100 * clip['above_one_total']:.1f} %)")
-    print(f"torque-fit RMS (N*m): " + ", ".join(f"{j} {v:.3g}" for j, v in rec["torque_fit"]["rms_Nm"].items()))
+    print("torque-fit RMS (N*m): " + ", ".join(f"{j} {v:.3g}" for j, v in rec["torque_fit"]["rms_Nm"].items()))
     print(f"wrote {args.out}/{FIG_NAME} and {args.out}/{JSON_NAME}")
     return 0
 

@@ -35,7 +35,7 @@ def sample_profile(profile: jnp.ndarray, phase: jnp.ndarray) -> jnp.ndarray:
 
 
 #: The continuous controller gains (traced values, so a GA can tune them per individual).
-GAIN_NAMES = ("kp", "bp", "theta_des", "track_kp", "track_kd", "track_cv")
+GAIN_NAMES = ("kp", "bp", "theta_des", "track_kp", "track_kd", "track_cv", "track_cd", "swing_comp")
 
 
 def gains_from(cp: ControllerParams, genome_tail=None, tuned: tuple[str, ...] = ()) -> dict:
@@ -70,7 +70,7 @@ JOINT_PAIRS = ((0, 1), (2, 3), (4, 5))
 
 
 def tracking_excitation(theta, theta_dot, ref, ref_dot, hip_weight, g: dict, cp: ControllerParams,
-                        pitch=0.0, pitch_rate=0.0, speed_error=0.0):
+                        pitch=0.0, pitch_rate=0.0, speed_error=0.0, d_stance=0.0, return_hip=False):
     """The (2, 9) excitation of the joint-tracking extension.
 
     e_j = k_t (θ_ref - θ) + d_t (θ̇_ref - θ̇) per leg and joint; +e_j drives the flexor of the
@@ -81,18 +81,37 @@ def tracking_excitation(theta, theta_dot, ref, ref_dot, hip_weight, g: dict, cp:
     if cp.track_world_hip:
         theta = theta.at[:, 0].add(-pitch)
         theta_dot = theta_dot.at[:, 0].add(-pitch_rate)
-        ref = ref.at[:, 0].add(-g["theta_des"] + g["track_cv"] * speed_error)
+        ref = ref.at[:, 0].add(-g["theta_des"] + g["track_cv"] * speed_error
+                               + g["track_cd"] * d_stance)
     e = g["track_kp"] * (ref - theta) + g["track_kd"] * (ref_dot - theta_dot)      # (2, 3)
     e = e.at[:, 0].multiply(hip_weight)
+    e_hip = e[:, 0]
     u = jnp.zeros(theta.shape[:-1] + (9,), dtype=e.dtype)
     for j, (fl, ex) in enumerate(JOINT_PAIRS):
         u = u.at[:, fl].add(jnp.maximum(e[:, j], 0.0)).at[:, ex].add(jnp.maximum(-e[:, j], 0.0))
+    if return_hip:
+        return u, e_hip
+    return u
+
+
+def swing_compensation(e_hip, load_share, g: dict, cp: ControllerParams, n_muscles: int = 9):
+    """(2, 9) SIMBICON stance-hip compensation (Yin, Loken & van de Panne 2007:
+    τ_stance = -τ_torso - τ_swing): each leg's hip receives -k_c·(the other leg's hip tracking
+    excitation), weighted by its own load share, on the trunk-feedback muscles (flexor side
+    ``flexor_muscles``, extensor side ``extensor_muscles``), so the swing hip's reaction on
+    the trunk is cancelled by the stance hip."""
+    e = -g["swing_comp"] * 2.0 * load_share * e_hip[::-1]          # (2,)
+    u = jnp.zeros((2, n_muscles), dtype=e.dtype)
+    for i in cp.flexor_muscles:
+        u = u.at[:, i].add(jnp.maximum(e, 0.0))
+    for i in cp.extensor_muscles:
+        u = u.at[:, i].add(jnp.maximum(-e, 0.0))
     return u
 
 
 def excitation(s, profile, phase, pitch, pitch_rate, load_share, g: dict,
                cp: ControllerParams = ControllerParams(), theta=None, theta_dot=None,
-               ref_profile=None, speed_error=0.0):
+               ref_profile=None, speed_error=0.0, d_stance=0.0):
     """u_d for both legs, (2, 9), clipped to [0, 1].
 
     Args:
@@ -115,6 +134,9 @@ def excitation(s, profile, phase, pitch, pitch_rate, load_share, g: dict,
     if cp.tracking:
         ref = sample_profile(ref_profile, phase)                 # (2, 6): angles, velocities
         hip_w = (1.0 - load_share) if cp.stance_weighted else jnp.ones_like(phase)
-        u = u + tracking_excitation(theta, theta_dot, ref[:, :3], ref[:, 3:], hip_w, g, cp,
-                                    pitch, pitch_rate, speed_error)
+        ut, e_hip = tracking_excitation(theta, theta_dot, ref[:, :3], ref[:, 3:], hip_w, g, cp,
+                                        pitch, pitch_rate, speed_error, d_stance, return_hip=True)
+        u = u + ut
+        if cp.swing_comp_on:
+            u = u + swing_compensation(e_hip, load_share, g, cp, profile.shape[-1])
     return jnp.clip(u, 0.0, 1.0)

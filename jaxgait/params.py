@@ -248,6 +248,23 @@ class ControllerParams:
     track_world_hip: bool = True
     #: With tracking: SIMBICON velocity feedback on the hip target, + c_v (ẋ - v_data) rad.
     track_cv: float = 0.0
+    #: With tracking: SIMBICON position feedback on the hip target, + c_d d rad, d = hip x minus
+    #: the load-weighted x of the stance foot (m) (Yin, Loken & van de Panne 2007, "SIMBICON",
+    #: ACM TOG 26(3): θ_d = θ_d0 + c_d d + c_v v).
+    track_cd: float = 0.0
+    #: Extension (off in the paper-faithful configuration), with tracking: the stance hip
+    #: cancels the swing hip's reaction on the trunk, τ_stance = -τ_torso - τ_swing (SIMBICON):
+    #: each leg's trunk-feedback muscles get -swing_comp × the other leg's hip tracking
+    #: excitation, weighted by the leg's load share.
+    swing_comp_on: bool = False
+    #: Extension (off in the paper-faithful configuration): one gait clock for both legs,
+    #: driven by foot contact like SIMBICON's state machine (Yin et al. 2007): a heel strike of
+    #: either leg sets its phase to 0 and the other leg's to 0.5; the clock holds at
+    #: ``phase_hold`` (late swing) until the swing foot lands, so the swing leg never starts
+    #: its stance trajectory in the air.
+    phase_sync: bool = False
+    phase_hold: float = 0.97
+    swing_comp: float = 1.0
     #: Names of gains (from controller.GAIN_NAMES) that the genome carries after the 9 scales,
     #: so that the GA tunes them too (empty = the paper: only s is tuned).
     tuned: tuple[str, ...] = ()

@@ -333,7 +333,7 @@ def plot_joint_angles(time, qpos, gait, path, *, grf=None, index=0, phase0=0.0, 
         (the simulator starts the right leg at heel strike).
       grf: optional (T, 4, 2) (or (P, T, 4, 2)) contact forces (heel_r, ball_r, heel_l, ball_l;
         x, z) in N: a fourth panel with each leg's vertical force in body weights, beside the
-        data's (right leg) if it has GRF.
+        data's (stance only) if it has GRF.
     """
     from .body import LEG_DOFS
 
@@ -379,13 +379,14 @@ def plot_joint_angles(time, qpos, gait, path, *, grf=None, index=0, phase0=0.0, 
         if gait.grf is not None:
             from .gaitdata import fourier_eval
             if "grf_vert_BW" in gait.coeffs:
-                pct = 100.0 * np.mod(phase, 1.0)
-                stance = pct <= float(gait.toe_off_pct)
-                vert = np.where(stance, fourier_eval(gait.coeffs["grf_vert_BW"], pct), np.nan)
-                ax.plot(t, vert, color=RIGHT_COLOR, lw=0.9, ls="--", alpha=0.7, label="data right")
+                for shift, color, side in ((0.0, RIGHT_COLOR, "right"), (-0.5, LEFT_COLOR, "left")):
+                    pct = 100.0 * np.mod(phase + shift, 1.0)
+                    stance = pct <= float(gait.toe_off_pct)
+                    vert = np.where(stance, fourier_eval(gait.coeffs["grf_vert_BW"], pct), np.nan)
+                    ax.plot(t, vert, color=color, lw=0.9, ls="--", alpha=0.7, label=f"data {side}")
         ax.set_ylabel("vertical GRF (BW)", fontsize=8)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=6.5, ncol=3, loc="upper right")
+        ax.legend(fontsize=6.5, ncol=4, loc="upper right")
         ax.tick_params(labelsize=7)
     axes[-1].set_xlabel("time (s)", fontsize=8)
     for ax in axes[:-1]:

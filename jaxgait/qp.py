@@ -395,24 +395,35 @@ def solve_checked(A, tau, upper, gamma, *, max_iter: int | None = None) -> jnp.n
     return solve(A, tau, upper, gamma, max_iter=max_iter)
 
 
-@partial(jax.jit, static_argnums=(4,))
-def _solve_batch(A, tau, upper, gamma, max_iter):
+@partial(jax.jit, static_argnums=(4, 5))
+def _solve_batch(A, tau, upper, gamma, max_iter, chunk):
     batch = A.shape[:-2]
     nb = int(np.prod(batch, dtype=np.int64))
-    gamma = jnp.broadcast_to(gamma, batch).reshape(nb)
-    x = jax.vmap(_solve_diff, in_axes=(0, 0, 0, 0, None))(
-        A.reshape(nb, *A.shape[-2:]), tau.reshape(nb, -1), upper.reshape(nb, -1), gamma, max_iter)
+    args = (A.reshape(nb, *A.shape[-2:]), tau.reshape(nb, -1), upper.reshape(nb, -1),
+            jnp.broadcast_to(gamma, batch).reshape(nb))
+    if chunk and nb > chunk:
+        # vmap within chunks, chunks in sequence: the while_loop of a chunk stops at the chunk's
+        # own slowest problem and its working set stays in cache (faster on CPU).
+        x = lax.map(lambda a: _solve_diff(*a, max_iter), args, batch_size=chunk)
+    else:
+        x = jax.vmap(_solve_diff, in_axes=(0, 0, 0, 0, None))(*args, max_iter)
     return x.reshape(*batch, A.shape[-1])
 
 
-def solve_batch(A, tau, upper, gamma, *, max_iter: int | None = None,
-                check: bool = True) -> jnp.ndarray:
+def _default_chunk() -> int | None:
+    return 256 if jax.default_backend() == "cpu" else None
+
+
+def solve_batch(A, tau, upper, gamma, *, max_iter: int | None = None, check: bool = True,
+                chunk: int | None | str = "auto") -> jnp.ndarray:
     """``jit(vmap(solve))`` over any leading batch dims (frames, legs, ...).
 
     Args:
       A: (*B, n_j, n_m); tau: (*B, n_j); upper: (*B, n_m); gamma: scalar or (*B,).
       check: validate values (finite, u ≥ 0, γ ≥ 0) when the inputs are concrete; this reads
         the inputs back to the host, so pass ``check=False`` in throughput-critical loops.
+      chunk: problems per vmapped chunk (chunks run in sequence, ``lax.map``); ``None`` = one
+        vmap over the whole batch; ``"auto"`` = 256 on CPU, ``None`` on GPU/TPU.
     Returns:
       x: (*B, n_m). Differentiable like :func:`solve`.
     """
@@ -421,7 +432,10 @@ def solve_batch(A, tau, upper, gamma, *, max_iter: int | None = None,
     if check and _is_concrete(A, tau, upper, gamma):
         _check_values(A, tau, upper, gamma)
     A, tau, upper, gamma = _cast(A, tau, upper, gamma)
-    return _solve_batch(A, tau, upper, gamma, int(max_iter or 3 * A.shape[-1]))
+    if chunk == "auto":
+        chunk = _default_chunk()
+    return _solve_batch(A, tau, upper, gamma, int(max_iter or 3 * A.shape[-1]),
+                        int(chunk) if chunk else None)
 
 
 def solve_info(A, tau, upper, gamma, *, max_iter: int | None = None) -> SolveInfo:

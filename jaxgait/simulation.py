@@ -180,8 +180,11 @@ def step(st: Statics, mx, data, genome, profile, ref, state: SimState):
     share = load / (load.sum() + 1.0)
     thetadots = jnp.stack([qvel[jnp.array(d)] for d in body.LEG_DOFS])
     g = controller.gains_from(st.ctrl, genome[9:], st.ctrl.tuned)
+    # hip x minus the load-weighted stance-foot x (SIMBICON's d; ControllerParams.track_cd)
+    foot_x = 0.5 * (pos[0::2, 0] + pos[1::2, 0])
+    d_stance = qpos[0] - ((load * foot_x).sum() + foot_x.mean()) / (load.sum() + 1.0)
     u = controller.excitation(genome[:9], profile, _phase(st, state), qpos[2], qvel[2], share, g,
-                              st.ctrl, thetas, thetadots, ref, qvel[0] - st.speed)
+                              st.ctrl, thetas, thetadots, ref, qvel[0] - st.speed, d_stance)
 
     def applied(qv):
         """Velocity-dependent generalized forces: ground contact and joint-limit damping."""
@@ -220,6 +223,14 @@ def step(st: Statics, mx, data, genome, profile, ref, state: SimState):
     phase0 = state.phase0
     if st.ctrl.phase_reset:
         phase0 = jnp.where(strike, -state.t / st.stride_time, phase0)
+    if st.ctrl.phase_sync:
+        # One gait clock for both legs, a SIMBICON-like state machine (ControllerParams.phase_sync)
+        tau = -state.t / st.stride_time
+        phase0 = jnp.where(strike[0], jnp.stack([tau, tau + 0.5]), phase0)
+        phase0 = jnp.where(strike[1] & ~strike[0], jnp.stack([tau + 0.5, tau]), phase0)
+        frac = jnp.mod((state.t + st.dt) / st.stride_time + phase0, 1.0)
+        hold = jnp.any((frac > st.ctrl.phase_hold) & ~on)
+        phase0 = jnp.where(hold, phase0 - st.dt / st.stride_time, phase0)
 
     t = state.t + st.dt
     com = body.trunk_com(st.geom, data.qpos, st.hip_height)

@@ -158,8 +158,10 @@ def run_ga(sim, cfg: TrainConfig, params, state, hist: dict, out: Path, n_device
     """Generations until cfg.generations, a checkpoint after each; returns (state, hist, timing)."""
     from . import ga
 
-    def evaluate_fn(pop):                    # one batched call over the whole population
-        return sim.cost(pop)
+    from .sharding import shard_evaluate
+
+    # one batched call over the whole population, its axis split over n_devices devices
+    evaluate_fn = shard_evaluate(sim.cost_fn(), n_devices)
 
     timing = {"seconds": [], "first_generation_s": None}
     bar = _progress(cfg, int(state.generation))
@@ -345,6 +347,8 @@ def main(argv=None) -> int:
             cfg = build_config(preset=cfg.preset,
                                overrides={**cfg.to_dict(), "data": str(Path(cfg.data).resolve())})
         gait = load_gait_data(cfg.data)
+        from .sharding import maybe_initialize_distributed
+        maybe_initialize_distributed()           # multi-host jobs (SLURM / JAX_COORDINATOR_ADDRESS)
         n_devices = resolve_devices(cfg)
     except SystemExit as e:                 # --help
         return int(e.code or 0)

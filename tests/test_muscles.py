@@ -154,7 +154,7 @@ def test_moment_arm_signs_match_anatomical_action():
     extensor + knee flexor, gastrocnemius knee flexor + plantarflexor; exactly 0 at joints a
     muscle does not cross. (At θ_knee = 0 the biarticular knee arms vanish: 0.06 sin θ_k.)"""
     th = _walking_angles(2000)
-    M = np.asarray(jax.vmap(muscles.moment_arms)(jnp.asarray(th, jnp.float32)))   # (n, 9, 3)
+    M = np.asarray(jax.jit(jax.vmap(muscles.moment_arms))(jnp.asarray(th, jnp.float32)))  # (n, 9, 3)
     act = ANATOMICAL_ACTION.astype(np.float64)
     for i, name in enumerate(MUSCLE_NAMES):
         for j, joint in enumerate(("hip", "knee", "ankle")):

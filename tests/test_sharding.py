@@ -1,0 +1,84 @@
+"""Issue 5: the population sharded over 4 (forced host) devices equals the one-device result
+(within 1e-5 relative on float32 costs: XLA does not promise bitwise equality across batch splits).
+
+XLA's host device count must be set before JAX starts, so each check runs in a subprocess with
+``XLA_FLAGS=--xla_force_host_platform_device_count=4``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+SCRIPT = textwrap.dedent(r"""
+    import json, sys
+    import jax, jax.numpy as jnp, numpy as np
+    from jaxgait import ga
+    from jaxgait.sharding import shard_evaluate, padded_size
+    from jaxgait.simulation import Simulator
+    from jaxgait.params import SimParams
+    assert len(jax.devices()) == 4, jax.devices()
+    P = int(sys.argv[1])
+    sim = Simulator(sim_params=SimParams(t_final=0.05))
+    cost = sim.cost_fn()
+    params = ga.GAParams(population=P, lo=0.5, hi=8.0, elite=1)
+    out = {}
+    for n in (1, 4):
+        fn = shard_evaluate(cost, n)
+        st = ga.init(jax.random.PRNGKey(3), params)
+        for _ in range(2):
+            st = ga.generation_step(st, fn, params)
+        out[n] = {"fitness": np.asarray(st.fitness).tolist(), "best_x": np.asarray(st.best_x).tolist(),
+                  "pop": np.asarray(st.population).tolist()}
+    out["padded"] = padded_size(P, 4)
+    print(json.dumps(out))
+""")
+
+
+def _run(code, *args, devices=4, timeout=600):
+    env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}",
+               JAX_PLATFORMS="cpu")
+    r = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True,
+                       text=True, env=env, timeout=timeout)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r.stdout
+
+
+@pytest.mark.parametrize("population", [8, 6])
+def test_sharded_generation_equals_unsharded(population):
+    """Two GA generations with the real (short) rollout cost: 4 devices == 1 device, bitwise.
+
+    population 6 does not divide by 4: it is padded to 8 and the padding is dropped.
+    """
+    res = json.loads(_run(SCRIPT, population).strip().splitlines()[-1])
+    one, four = res["1"], res["4"]
+    assert len(four["fitness"]) == population
+    assert res["padded"] == 8
+    # Not bitwise: XLA vectorises a per-device batch of 2 differently from one of 8, which moves
+    # float32 costs by an ulp or so. The stated tolerance is 1e-5 relative on the costs; the
+    # selection (and so the population) is the same.
+    np.testing.assert_allclose(np.asarray(four["fitness"]), np.asarray(one["fitness"]), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(four["best_x"]), np.asarray(one["best_x"]), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(four["pop"]), np.asarray(one["pop"]), rtol=1e-6)
+
+
+def test_checkpoint_from_4_devices_resumes_on_1(tmp_path):
+    """A run checkpointed on 4 devices, resumed on 1, equals an uninterrupted 1-device run."""
+    common = ["--population", "6", "--t-final", "0.05", "--seed", "5", "--no-progress"]
+    a, b = tmp_path / "a", tmp_path / "b"
+    train = "import sys; from jaxgait.train import main; sys.exit(main(sys.argv[1:]))"
+    _run(train, *common, "--generations", "1", "--out", a, "--devices", "4")
+    meta = json.loads((a / "result.json").read_text())
+    assert meta["devices"] == 4
+    _run(train, "--resume", "--generations", "2", "--out", a, "--devices", "1", "--no-progress")
+    _run(train, *common, "--generations", "2", "--out", b, devices=1)
+    ra, rb = (json.loads((d / "result.json").read_text()) for d in (a, b))
+    assert ra["devices"] == 1
+    np.testing.assert_allclose(ra["ga_best_s"], rb["ga_best_s"], rtol=1e-6)
+    for k in rb["cost_history"]:
+        np.testing.assert_allclose(ra["cost_history"][k], rb["cost_history"][k], rtol=1e-5)
