@@ -52,6 +52,27 @@ def report(out, genomes, k=10):
     return order
 
 
+def ga_search(conf, T, P, gens, seed, x0_path=None, log=print):
+    """GA (jaxgait.ga) on the paper's cost (Simulator.cost) over genome = (s, tuned gains)."""
+    from jaxgait import ga
+    from jaxgait.cost import cost as cost_fn
+    sim = make(conf, T)
+    gp = ga.GAParams(population=P, lo=tuple(LO), hi=tuple(HI), dim=len(LO), elite=4)
+    x0 = None if x0_path is None else np.load(x0_path)[:P // 4]
+    st = ga.init(jax.random.PRNGKey(seed), gp, x0)
+    for gen in range(gens):
+        pop, st = ga.ask(st, gp)
+        out = sim.evaluate(pop)
+        f = cost_fn(out, sim.l_dist, sim.cost_params)
+        st = ga.tell(st, pop, f, gp)
+        i = int(jnp.argmin(f))
+        log(f"gen {gen}: best {float(f[i]):.2f} mean {float(jnp.mean(f)):.2f}  fall {float(out.fall_time[i]):.2f}"
+            f"  hs {np.asarray(out.heel_strikes[i]).sum()}  v {float(out.mean_speed[i]):.2f}  genome {np.asarray(pop[i])}",
+            flush=True)
+        np.save(f"/tmp/ws/ga_{conf}_{seed}.npy", np.asarray(pop)[np.argsort(np.asarray(f))])
+    return st
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--P", type=int, default=256)
@@ -72,24 +93,3 @@ if __name__ == "__main__":
     print(f"P={a.P} T={a.T}: {time.time() - t0:.1f} s")
     order = report(out, g)
     np.save(f"/tmp/ws/best_{a.conf}_{a.seed}.npy", np.asarray(g)[order[:32]])
-
-
-def ga_search(conf, T, P, gens, seed, x0_path=None, log=print):
-    """GA (jaxgait.ga) on the paper's cost (Simulator.cost) over genome = (s, tuned gains)."""
-    from jaxgait import ga
-    from jaxgait.cost import cost as cost_fn
-    sim = make(conf, T)
-    gp = ga.GAParams(population=P, lo=tuple(LO), hi=tuple(HI), dim=len(LO), elite=4)
-    x0 = None if x0_path is None else np.load(x0_path)[:P // 4]
-    st = ga.init(jax.random.PRNGKey(seed), gp, x0)
-    for gen in range(gens):
-        pop, st = ga.ask(st, gp)
-        out = sim.evaluate(pop)
-        f = cost_fn(out, sim.l_dist, sim.cost_params)
-        st = ga.tell(st, pop, f, gp)
-        i = int(jnp.argmin(f))
-        log(f"gen {gen}: best {float(f[i]):.2f} mean {float(jnp.mean(f)):.2f}  fall {float(out.fall_time[i]):.2f}"
-            f"  hs {np.asarray(out.heel_strikes[i]).sum()}  v {float(out.mean_speed[i]):.2f}  genome {np.asarray(pop[i])}",
-            flush=True)
-        np.save(f"/tmp/ws/ga_{conf}_{seed}.npy", np.asarray(pop)[np.argsort(np.asarray(f))])
-    return st

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .params import ControllerParams, CostParams, SimParams
+from .params import ControllerParams, CostParams, MuscleParams, SimParams
 
 #: The paper's optimum ([KJ] §3), evaluated beside ours in every run.
 PAPER_S: tuple[float, ...] = (4.0, 8.0, 2.57, 3.0, 0.69, 0.82, 6.71, 3.29, 4.67)
@@ -75,6 +75,8 @@ class TrainConfig:
     stance_weighted: bool = False
     controller: dict = field(default_factory=dict)
     cost: dict = field(default_factory=dict)
+    #: Overrides of :class:`jaxgait.params.MuscleParams` scalars (e.g. ``width``).
+    muscle: dict = field(default_factory=dict)
     # Refinement
     refine_steps: int = 0
     refine_lr: float = 0.05
@@ -94,13 +96,31 @@ class TrainConfig:
         return ControllerParams(**kw, phase_reset=self.phase_reset,
                                 stance_weighted=self.stance_weighted)
 
+    def muscle_params(self) -> MuscleParams:
+        return MuscleParams(**self.muscle)
+
+    @property
+    def tuned(self) -> tuple[str, ...]:
+        """Controller gains the GA tunes beside s (``controller.tuned``)."""
+        return tuple(self.controller.get("tuned", ()))
+
+    @property
+    def genome_dim(self) -> int:
+        """9 scales s, then the tuned gains."""
+        return N_S + len(self.tuned)
+
+    def paper_genome(self) -> tuple[float, ...]:
+        """The paper's s, followed by this config's values of the tuned gains."""
+        cp = self.controller_params()
+        return tuple(PAPER_S) + tuple(float(getattr(cp, k)) for k in self.tuned)
+
     def sim_params(self, t_final: float | None = None) -> SimParams:
         return SimParams(dt=self.dt, t_final=self.t_final if t_final is None else float(t_final))
 
     def ga_params(self, population: int | None = None):
         from .ga import GAParams
         return GAParams(population=self.population if population is None else population,
-                        lo=self.lo, hi=self.hi, dim=N_S, elite=self.elite,
+                        lo=self.lo, hi=self.hi, dim=self.genome_dim, elite=self.elite,
                         tournament=self.tournament, crossover=self.crossover,
                         crossover_rate=self.crossover_rate, sbx_eta=self.sbx_eta,
                         blx_alpha=self.blx_alpha, mutation_sigma=self.mutation_sigma,
@@ -136,6 +156,8 @@ DEFAULT_PRESET = "default"
 _FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
 _CTRL_FIELDS = {f.name for f in dataclasses.fields(ControllerParams)} - {"phase_reset", "stance_weighted"}
 _COST_FIELDS = {f.name for f in dataclasses.fields(CostParams)}
+_MUSCLE_FIELDS = {"width", "ref_strain", "c", "vmax_factor", "K", "N", "r_hip", "r_knee",
+                  "r_knee_bi", "r_ta", "r_ankle"}
 
 _INT = {"population", "generations", "seed", "elite", "tournament", "refine_steps"}
 _FLOAT = {"crossover_rate", "sbx_eta", "blx_alpha", "mutation_sigma", "mutation_rate", "t_final",
@@ -183,7 +205,7 @@ def build_config(*, preset: str | None = None, file_values: dict | None = None,
     for src, d in ((source, file_values), ("flags", overrides)):
         _check_keys(d, src)
         for k, v in d.items():
-            if k in ("cost", "controller"):
+            if k in ("cost", "controller", "muscle"):
                 values[k] = {**values.get(k, {}), **v}
             else:
                 values[k] = v
@@ -197,10 +219,10 @@ def _check_keys(d: dict, source: str) -> None:
     for k, v in d.items():
         if k not in _FIELDS:
             raise ConfigError(f"{source}: unknown key {k!r}")
-        if k in ("cost", "controller"):
+        if k in ("cost", "controller", "muscle"):
             if not isinstance(v, dict):
                 raise ConfigError(f"{source}: {k!r} must be a table of parameters")
-            allowed = _COST_FIELDS if k == "cost" else _CTRL_FIELDS
+            allowed = {"cost": _COST_FIELDS, "controller": _CTRL_FIELDS, "muscle": _MUSCLE_FIELDS}[k]
             for kk in v:
                 if kk not in allowed:
                     raise ConfigError(f"{source}: unknown key {k + '.' + kk!r}")
@@ -221,7 +243,8 @@ def _coerce(values: dict) -> dict:
             if not isinstance(v, bool):
                 raise ConfigError(f"{k} must be true or false, got {v!r}")
         elif k in ("lo", "hi"):
-            out[k] = _bounds(k, v)
+            tuned = values.get("controller", {}).get("tuned", ())
+            out[k] = _bounds(k, v, N_S + len(tuned))
         elif k == "devices" and v is not None:
             if isinstance(v, bool) or not isinstance(v, int):
                 raise ConfigError(f"devices must be an integer, got {v!r}")
@@ -234,9 +257,26 @@ def _coerce(values: dict) -> dict:
         elif k == "cost":
             out[k] = {kk: _number(f"cost.{kk}", vv) for kk, vv in v.items()}
         elif k == "controller":
-            out[k] = {kk: (_int_list(f"controller.{kk}", vv) if kk.endswith("_muscles")
-                           else _number(f"controller.{kk}", vv)) for kk, vv in v.items()}
+            out[k] = {kk: _controller_value(kk, vv) for kk, vv in v.items()}
+        elif k == "muscle":
+            out[k] = {kk: _number(f"muscle.{kk}", vv) for kk, vv in v.items()}
     return out
+
+
+def _controller_value(k: str, v):
+    from .controller import GAIN_NAMES
+    name = f"controller.{k}"
+    if k.endswith("_muscles"):
+        return _int_list(name, v)
+    if k == "tuned":
+        if not isinstance(v, (list, tuple)) or any(x not in GAIN_NAMES for x in v) or len(set(v)) != len(v):
+            raise ConfigError(f"{name} must be a list of distinct gain names from {list(GAIN_NAMES)}, got {v!r}")
+        return tuple(v)
+    if isinstance(ControllerParams.__dataclass_fields__[k].default, bool):
+        if not isinstance(v, bool):
+            raise ConfigError(f"{name} must be true or false, got {v!r}")
+        return v
+    return _number(name, v)
 
 
 def _number(name: str, v) -> float:
@@ -252,14 +292,15 @@ def _int_list(name: str, v) -> tuple[int, ...]:
     return tuple(v)
 
 
-def _bounds(name: str, v) -> tuple[float, ...]:
+def _bounds(name: str, v, n: int = N_S) -> tuple[float, ...]:
+    """A number (every element) or a list of n numbers (n = 9 + the number of tuned gains)."""
     if isinstance(v, bool):
-        raise ConfigError(f"{name} must be a number or a list of {N_S} numbers, got {v!r}")
+        raise ConfigError(f"{name} must be a number or a list of {n} numbers, got {v!r}")
     if isinstance(v, (int, float)):
-        v = [v] * N_S
-    if not isinstance(v, (list, tuple)) or len(v) != N_S or \
+        v = [v] * n
+    if not isinstance(v, (list, tuple)) or len(v) != n or \
             any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v):
-        raise ConfigError(f"{name} must be a number or a list of {N_S} numbers, got {v!r}")
+        raise ConfigError(f"{name} must be a number or a list of {n} numbers, got {v!r}")
     return tuple(float(x) for x in v)
 
 
@@ -278,6 +319,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if cfg.seed < 0:
         raise ConfigError(f"seed must be >= 0, got {cfg.seed}")
     for name in ("lo", "hi"):
+        if len(getattr(cfg, name)) != cfg.genome_dim:
+            raise ConfigError(f"{name} must have {cfg.genome_dim} entries (9 scales + tuned gains "
+                              f"{list(cfg.tuned)}), got {len(getattr(cfg, name))}")
         if not all(math.isfinite(x) for x in getattr(cfg, name)):
             raise ConfigError(f"{name} must be finite")
     for i, (a, b) in enumerate(zip(cfg.lo, cfg.hi)):
@@ -310,6 +354,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     try:
         cp = cfg.cost_params()
         cfg.controller_params()
+        cfg.muscle_params()
     except TypeError as e:
         raise ConfigError(f"bad cost/controller parameters: {e}") from None
     for name in ("lam1", "lam2", "lam_fall"):

@@ -75,7 +75,7 @@ def build_simulator(cfg: TrainConfig, gait=None, *, t_final: float | None = None
     """The Simulator of a config (gait None: the embedded default data)."""
     from .simulation import Simulator
     return Simulator(gait, sim_params=cfg.sim_params(t_final), controller=cfg.controller_params(),
-                     cost_params=cfg.cost_params())
+                     cost_params=cfg.cost_params(), muscle_params=cfg.muscle_params())
 
 
 def _item(x, index: int):

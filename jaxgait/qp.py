@@ -84,19 +84,19 @@ from jax import lax
 __all__ = ["solve", "solve_checked", "solve_batch", "solve_info", "kkt_residual", "objective",
            "SolveInfo"]
 
-# Relative Tikhonov shift of the subspace systems, by dtype (see module docstring).
-# δ = ρ max_i (AᵀA)_ii; the Givens-QR factor stays accurate down to ρ ~ eps.
-_RHO = {np.dtype(np.float64): 1e-13, np.dtype(np.float32): 1e-7, np.dtype(np.float16): 1e-3,
-        np.dtype(jnp.bfloat16): 1e-2}
-# Proximal refinement sweeps per subspace solve (each one is a pair of triangular solves).
-_N_REFINE = 3
-# Multiplier tolerance, in units of eps × (the rounding bound of the gradient).
+# A column of A_Fᵀ whose part orthogonal to the previous ones is below
+# _RANK_TOL · n · eps · max‖column‖ is dropped: numerical rank deficiency of the free set.
+_RANK_TOL = 4.0
+# Refinement sweeps per subspace solve, after the first solve (each: a residual with the true A
+# and a 3×3 least-squares solve with the stored factor).
+_N_REFINE = 2
+# Multiplier tolerance, in units of eps × (the rounding bound of the computed gradient).
 _TOL_G = 1.0
 
 
 class SolveInfo(NamedTuple):
     """Diagnostics of one solve: ``x`` (n_m,), ``free`` (n_m,) bool (free set at the solution),
-    ``n_iter`` () int32 (active-set iterations), ``converged`` () bool (KKT met before
+    ``n_iter`` () int32 (iterations, the start included), ``converged`` () bool (KKT met before
     ``max_iter``)."""
 
     x: jnp.ndarray
@@ -105,102 +105,223 @@ class SolveInfo(NamedTuple):
     converged: jnp.ndarray
 
 
-# ------------------------------------------------------------------------------------------
-# Small dense SPD solves, unrolled over the (static, small) dimension: under vmap they become
-# plain vector arithmetic over the batch, much faster on CPU than batched LAPACK calls.
-# ------------------------------------------------------------------------------------------
-
-def _cho_solve(cols: list[jnp.ndarray], r: jnp.ndarray) -> jnp.ndarray:
-    """Solve L Lᵀ z = r given the columns of L (from :func:`_factor`). Linear in r."""
-    n = len(cols)
-    y = []
-    for j in range(n):  # forward: L y = r
-        yj = r[j] / cols[j][j]
-        y.append(yj)
-        r = r - cols[j] * yj
-    y = jnp.stack(y)
-    z = jnp.zeros_like(y)
-    for j in reversed(range(n)):  # backward: Lᵀ z = y (z_k = 0 for k ≤ j so far)
-        z = z.at[j].set((y[j] - jnp.dot(cols[j], z)) / cols[j][j])
-    return z
-
-
 class _Problem(NamedTuple):
-    A: jnp.ndarray
-    tau: jnp.ndarray
-    u: jnp.ndarray
-    gamma: jnp.ndarray
-    H: jnp.ndarray       # AᵀA + 2γI
-    delta: jnp.ndarray   # (n,) internal Tikhonov shift
+    A: jnp.ndarray       # (m, n)
+    tau: jnp.ndarray     # (m,)
+    u: jnp.ndarray       # (n,) max(upper, 0)
+    gamma: jnp.ndarray   # ()
     pinned: jnp.ndarray  # (n,) bool, u_i == 0
 
 
 def _setup(A, tau, upper, gamma) -> _Problem:
-    n = A.shape[1]
     u = jnp.maximum(upper, 0.0)
-    AtA = A.T @ A
-    H = AtA + 2.0 * gamma * jnp.eye(n, dtype=A.dtype)
-    d = jnp.diagonal(AtA)
-    rho = _RHO.get(np.dtype(A.dtype), 1e-5)
-    # One uniform shift (δ I keeps the null space of A out of the solution, like γ does),
-    # relative to the largest column curvature, plus an absolute floor so that K stays positive
-    # definite even for A = 0, γ = 0.
-    delta = rho * jnp.max(d) + 1e3 * jnp.finfo(A.dtype).tiny
-    return _Problem(A, tau, u, gamma, H, jnp.full((n,), delta), u <= 0.0)
+    return _Problem(A, tau, u, gamma, u <= 0.0)
+
+
+def _compensated(dtype) -> bool:
+    return np.dtype(dtype) == np.dtype(np.float32)
+
+
+def _two_sum(a, b):
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+def _two_prod(a, b):
+    """p = fl(a b) and e with a b = p + e exactly (Dekker; float32 split 2^12 + 1)."""
+    p = a * b
+    ca, cb = 4097.0 * a, 4097.0 * b
+    ah = ca - (ca - a)
+    bh = cb - (cb - b)
+    al, bl = a - ah, b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+def _residual(A, tau, x):
+    """r = τ − A x (m,). In float32 it is computed as if in twice the precision (Ogita-Rump-
+    Oishi Dot2 with error-free transformations), so that r is accurate even when it is far
+    smaller than τ: the torque fit is then no longer limited to eps·‖τ‖, and the γ-term (the
+    split of torque among redundant muscles) stays resolved for small γ."""
+    if not _compensated(A.dtype):
+        return tau - A @ x
+    s = tau
+    c = jnp.zeros_like(tau)
+    for i in range(A.shape[1]):
+        pr, e = _two_prod(-A[:, i], x[i])
+        s, q = _two_sum(s, pr)
+        c = c + (q + e)
+    return s + c
+
+
+def _residual_err(A, tau, x, r):
+    """Bound of the rounding error of :func:`_residual` (elementwise, (m,))."""
+    eps = jnp.finfo(A.dtype).eps
+    big = jnp.abs(tau) + jnp.abs(A) @ jnp.abs(x)
+    if not _compensated(A.dtype):
+        return eps * big
+    return eps * jnp.abs(r) + 4.0 * eps * eps * big
 
 
 def _grad(p: _Problem, x):
-    return p.A.T @ (p.A @ x - p.tau) + 2.0 * p.gamma * x
+    """∇f(x) = Aᵀ(Ax − τ) + 2γx (with the accurate residual)."""
+    return -(p.A.T @ _residual(p.A, p.tau, x)) + 2.0 * p.gamma * x
 
 
-def _factor(p: _Problem, free):
-    """Cholesky factor L (columns) of K = diag(f)(H + δI)diag(f) + diag(1 − f), f = free.
+# ------------------------------------------------------------------------------------------
+# Range-space subspace solver. All loops run over the (static, small) sizes m = n_joints and
+# n = n_muscles and are unrolled: under vmap they become vector arithmetic over the batch.
+# ------------------------------------------------------------------------------------------
 
-    Computed without forming AᵀA: K's free block is SᵀS for S = [A_F; √(2γ + δ) I], so L = Rᵀ
-    with R the triangular factor of a QR of S, built by Givens rotations that fold the n_j rows
-    of A_F into R₀ = √(2γ + δ) I (rows of fixed variables stay e_k). The rounding error is then
-    that of QR on S (cond(S)), not of Cholesky on the normal matrix (cond(S)²), which matters
-    in float32.
+class _Basis(NamedTuple):
+    Q: jnp.ndarray   # (n, m) orthonormal columns, A_Fᵀ ≈ Q R (rows of fixed variables are 0)
+    R: jnp.ndarray   # (m, m) upper triangular
+    T: list          # m rows of the upper factor T, TᵀT = R Rᵀ + (2γ + δ) I
+    rots: list       # the m·m Givens rotations (cs, sn) that built T
+    c: jnp.ndarray   # 2γ
+    s: jnp.ndarray   # √(2γ + δ)
+
+
+def _basis(p: _Problem, free) -> _Basis:
+    """QR of A_Fᵀ (classical Gram-Schmidt, twice) and the factor of the reduced problem.
+
+    On the free set, f restricted to x_F = Q y (+ x_B fixed) is ½‖τ' − Rᵀy‖² + γ‖y‖², a least-
+    squares problem in m = 3 unknowns, min ‖[Rᵀ; √(2γ) I] y − [τ'; 0]‖; T is the triangular
+    factor of its stacked matrix, built by Givens rotations (never forming R Rᵀ). δ, of the size
+    (eps ‖A‖)², only keeps T invertible when γ = 0 and a column was dropped.
     """
-    n = p.A.shape[1]
-    dtype = p.A.dtype
-    c = 2.0 * p.gamma + p.delta[0]
-    eye = jnp.eye(n, dtype=dtype)
-    d0 = jnp.where(free, jnp.sqrt(c), 1.0)
-    rows = [eye[k] * d0[k] for k in range(n)]
-    Af = jnp.where(free[None, :], p.A, 0.0)
-    for j in range(p.A.shape[0]):
-        w = Af[j]
-        for k in range(n):
+    A = p.A
+    m, n = A.shape
+    dt = A.dtype
+    eps = jnp.finfo(dt).eps
+    B = jnp.where(free[:, None], A.T, 0.0)                         # A_Fᵀ, (n, m)
+    bnorm = jnp.sqrt(jnp.max(jnp.sum(B * B, axis=0)))
+    thr = _RANK_TOL * n * eps * bnorm
+    zero = jnp.zeros((), dt)
+    qs, rcols = [], []
+    for j in range(m):
+        v = B[:, j]
+        rc = [zero] * m
+        for _ in range(2):
+            for i in range(j):
+                h = jnp.dot(qs[i], v)
+                v = v - h * qs[i]
+                rc[i] = rc[i] + h
+        nv = jnp.sqrt(jnp.dot(v, v))
+        keep = nv > thr
+        qs.append(jnp.where(keep, v / jnp.where(keep, nv, 1.0), 0.0))
+        rc[j] = jnp.where(keep, nv, 0.0)
+        rcols.append(jnp.stack(rc))
+    Q = jnp.stack(qs, axis=1)
+    R = jnp.stack(rcols, axis=1)                                    # R[i, j] = rcols[j][i]
+    c = 2.0 * p.gamma
+    delta = (eps * bnorm) ** 2 + 1e3 * jnp.finfo(dt).tiny
+    s = jnp.sqrt(c + delta)
+    eye = jnp.eye(m, dtype=dt)
+    rows = [eye[k] * s for k in range(m)]
+    rots = []
+    for j in range(m):                                             # fold row j of Rᵀ into T
+        w = R[:, j]
+        for k in range(m):
             a, b = rows[k][k], w[k]
             r = jnp.sqrt(a * a + b * b)
             cs, sn = a / r, b / r
             rows[k], w = cs * rows[k] + sn * w, cs * w - sn * rows[k]
-    return rows  # row k of R = column k of L = Rᵀ
+            rots.append((cs, sn))
+    return _Basis(Q, R, rows, rots, c, s)
 
 
-def _subspace_min(p: _Problem, free, x, cols):
-    """Minimizer of f over the free variables with the fixed ones held at x (refined)."""
-    def sweep(_, z):
-        r = jnp.where(free, -_grad(p, z), 0.0)  # b_F − H_F· z  (= 0 at the subspace minimizer)
-        return z + jnp.where(free, _cho_solve(cols, r), 0.0)
+def _ls_solve(bs: _Basis, t, sv):
+    """argmin_y ‖[Rᵀ; s I] y − [t; sv]‖ with the stored rotations (t, sv: (m,))."""
+    m = len(bs.T)
+    d = [sv[k] for k in range(m)]
+    it = iter(bs.rots)
+    for j in range(m):
+        beta = t[j]
+        for k in range(m):
+            cs, sn = next(it)
+            d[k], beta = cs * d[k] + sn * beta, cs * beta - sn * d[k]
+    y = [None] * m
+    for k in reversed(range(m)):                                   # T y = d
+        acc = d[k]
+        for l in range(k + 1, m):
+            acc = acc - bs.T[k][l] * y[l]
+        y[k] = acc / bs.T[k][k]
+    return jnp.stack(y)
 
-    return lax.fori_loop(0, 1 + _N_REFINE, sweep, jnp.where(free, 0.0, x))
+
+def _normal_solve(T: list, r):
+    """Solve TᵀT z = r, T upper triangular given by rows. Linear in r."""
+    m = len(T)
+    w = [None] * m
+    for k in range(m):                                             # Tᵀ w = r
+        acc = r[k]
+        for l in range(k):
+            acc = acc - T[l][k] * w[l]
+        w[k] = acc / T[k][k]
+    z = [None] * m
+    for k in reversed(range(m)):                                   # T z = w
+        acc = w[k]
+        for l in range(k + 1, m):
+            acc = acc - T[k][l] * z[l]
+        z[k] = acc / T[k][k]
+    return jnp.stack(z)
+
+
+def _subspace_min(p: _Problem, free, x, bs: _Basis):
+    """Minimizer of f over the free variables, fixed ones held at x: x_B + Q y (refined).
+
+    Each sweep solves the reduced least-squares problem for a correction of y against the true
+    residual τ' − A(Q y) (iterative refinement; it also removes the tiny shift δ). The result
+    lies in range(A_Fᵀ) to working precision: along null(A_F), where f has curvature 2γ only,
+    nothing is added, so γ = 0 gives the minimum-norm minimizer on the free set.
+    """
+    xB = jnp.where(free, 0.0, x)
+
+    def sweep(_, y):
+        r = _residual(p.A, p.tau, xB + bs.Q @ y)
+        return y + _ls_solve(bs, r, -(bs.c / bs.s) * y)
+
+    y = lax.fori_loop(0, 1 + _N_REFINE, sweep, jnp.zeros(p.A.shape[0], p.A.dtype))
+    return xB + bs.Q @ y
+
+
+def _hess_solve(p: _Problem, free, bs: _Basis, rhs):
+    """v with v_B = 0 and H_FF v_F = rhs_F, H = AᵀA + 2γI (the JVP system).
+
+    H_FF = Q (R Rᵀ + 2γ) Qᵀ + 2γ (I − Q Qᵀ): solved on span(Q) with T (refined), and divided by
+    2γ on its complement; for γ = 0 that part is set to zero (pseudo-inverse: the minimizer is
+    not unique there).
+    """
+    rhs = jnp.where(free, rhs, 0.0)
+    a = bs.Q.T @ rhs
+    perp = rhs - bs.Q @ a
+
+    def sweep(_, eta):
+        qe = bs.Q @ eta
+        res = a - (bs.Q.T @ (p.A.T @ (p.A @ qe)) + bs.c * eta)
+        return eta + _normal_solve(bs.T, res)
+
+    eta = lax.fori_loop(0, 1 + _N_REFINE, sweep, jnp.zeros_like(a))
+    c = bs.c
+    inv_c = jnp.where(c > 0.0, 1.0 / jnp.where(c > 0.0, c, 1.0), 0.0)
+    return jnp.where(free, bs.Q @ eta + perp * inv_c, 0.0)
 
 
 def _tol_grad(p: _Problem, x):
     """Rounding bound of the computed gradient, times _TOL_G: smaller multipliers are noise."""
     eps = jnp.finfo(p.A.dtype).eps
     absA = jnp.abs(p.A)
-    gscale = absA.T @ (jnp.abs(p.tau) + absA @ jnp.abs(x)) + 2.0 * p.gamma * jnp.abs(x)
-    return _TOL_G * eps * gscale
+    r = _residual(p.A, p.tau, x)
+    err_r = _residual_err(p.A, p.tau, x, r)
+    return _TOL_G * (absA.T @ (err_r + eps * jnp.abs(r)) + eps * 2.0 * p.gamma * jnp.abs(x))
 
 
 def _solve_core(A, tau, upper, gamma, max_iter: int) -> SolveInfo:
     """Pure, jittable primal active-set solver for ONE problem (see module docstring)."""
     p = _setup(A, tau, upper, gamma)
     n = A.shape[1]
-    dtype = A.dtype
+    curv = jnp.sum(A * A, axis=0) + 2.0 * gamma + jnp.finfo(A.dtype).tiny   # diag(H)
 
     def cond(state):
         x, free, it, done, last = state
@@ -208,8 +329,7 @@ def _solve_core(A, tau, upper, gamma, max_iter: int) -> SolveInfo:
 
     def body(state):
         x, free, it, done, last = state
-        cols = _factor(p, free)
-        z = _subspace_min(p, free, x, cols)
+        z = _subspace_min(p, free, x, _basis(p, free))
         # Any step out of the box is blocked (no tolerance: clipping a free variable would leave
         # x off its subspace minimizer and corrupt the multiplier test below).
         low_viol = free & (z < 0.0)
@@ -225,7 +345,7 @@ def _solve_core(A, tau, upper, gamma, max_iter: int) -> SolveInfo:
         viol = jnp.where(free | p.pinned, 0.0, viol)
         bad = viol > tol_g
         optimal = ~jnp.any(bad)
-        score = jnp.where(bad, viol * viol / (jnp.diagonal(p.H) + p.delta), -1.0)
+        score = jnp.where(bad, viol * viol / curv, -1.0)   # predicted decrease, one variable
         j_add = jnp.argmax(score)
         free_f = jnp.where(optimal, free, free.at[j_add].set(True))
 
@@ -259,7 +379,6 @@ def _solve_core(A, tau, upper, gamma, max_iter: int) -> SolveInfo:
         last_new = jnp.where(first, -1, last_new)
         return x_new, free_new, it + 1, done_new, last_new
 
-    n = A.shape[1]
     state = (jnp.zeros(n, A.dtype), ~p.pinned, jnp.asarray(0, jnp.int32), jnp.asarray(False),
              jnp.asarray(-1, jnp.int32))
     x, free, it, done, _ = lax.while_loop(cond, body, state)
@@ -287,19 +406,10 @@ def _solve_diff_jvp(max_iter, primals, tangents):
     # "upper" when they push on the bound (g < 0): the derivative for u increasing from 0.
     at_up = (~free) & (x >= p.u) & ((p.u > 0.0) | (g < 0.0))
     dxB = jnp.where(at_up, du, 0.0)
-    r = tau - A @ x
+    r = _residual(A, tau, x)
     rhs = dA.T @ r + A.T @ (dtau - dA @ x) - 2.0 * dgamma * x - (A.T @ (A @ dxB) + 2.0 * gamma * dxB)
-    cols = _factor(p, free)
-    # Same refined shifted solve as the primal (H_FF dx_F = rhs_F, min-norm on null(H_FF)).
-    rhs = jnp.where(free, rhs, 0.0)
-
-    def sweep(_, dx):
-        res = rhs - jnp.where(free, p.H @ dx, 0.0)
-        return dx + jnp.where(free, _cho_solve(cols, res), 0.0)
-
-    dx = lax.fori_loop(0, 1 + _N_REFINE, sweep, jnp.zeros_like(x))
-    dx = jnp.where(free, dx, dxB)
-    return x, dx
+    dx = _hess_solve(p, free, _basis(p, free), rhs)
+    return x, jnp.where(free, dx, dxB)
 
 
 @partial(jax.jit, static_argnums=(4,))
@@ -451,10 +561,24 @@ def solve_info(A, tau, upper, gamma, *, max_iter: int | None = None) -> SolveInf
 _solve_info_jit = jax.jit(_solve_core, static_argnums=(4,))
 
 
+def _residual_nd(A, tau, x):
+    """:func:`_residual` over any broadcastable leading dims: A (..., m, n), tau (..., m), x (..., n)."""
+    dt = _dtype_of(A, tau, x, 0.0)
+    A, tau, x = (jnp.asarray(v, dt) for v in (A, tau, x))
+    lead = jnp.broadcast_shapes(A.shape[:-2], tau.shape[:-1], x.shape[:-1])
+    A = jnp.broadcast_to(A, lead + A.shape[-2:])
+    tau = jnp.broadcast_to(tau, lead + tau.shape[-1:])
+    x = jnp.broadcast_to(x, lead + x.shape[-1:])
+    res = _residual
+    for _ in lead:
+        res = jax.vmap(res)
+    return A, tau, x, res(A, tau, x)
+
+
 def objective(A, tau, gamma, x) -> jnp.ndarray:
-    """f(x) = ½‖τ − A x‖² + γ‖x‖²; works for one problem or batched (leading dims)."""
-    r = tau - jnp.einsum("...jm,...m->...j", A, x)
-    return 0.5 * jnp.sum(r * r, axis=-1) + jnp.asarray(gamma) * jnp.sum(x * x, axis=-1)
+    """f(x) = ½‖τ − A x‖² + γ‖x‖² (accurate residual in float32); one problem or batched."""
+    A, tau, x, r = _residual_nd(A, tau, x)
+    return 0.5 * jnp.sum(r * r, axis=-1) + jnp.asarray(gamma, x.dtype) * jnp.sum(x * x, axis=-1)
 
 
 def kkt_residual(A, tau, upper, gamma, x) -> jnp.ndarray:
@@ -469,10 +593,10 @@ def kkt_residual(A, tau, upper, gamma, x) -> jnp.ndarray:
     Args: A (..., n_j, n_m), tau (..., n_j), upper (..., n_m), gamma scalar or (...), x (..., n_m).
     Returns: (...) the residual, dtype of the inputs. Jittable and batched over leading dims.
     """
-    A, tau, upper, x = (jnp.asarray(v) for v in (A, tau, upper, x))
-    gamma = jnp.asarray(gamma)[..., None]
-    u = jnp.maximum(upper, 0.0)
-    g = jnp.einsum("...jm,...j->...m", A, jnp.einsum("...jm,...m->...j", A, x) - tau) + 2.0 * gamma * x
+    A, tau, x, r = _residual_nd(A, tau, x)
+    gamma = jnp.asarray(gamma, x.dtype)[..., None]
+    u = jnp.maximum(jnp.asarray(upper, x.dtype), 0.0)
+    g = -jnp.einsum("...jm,...j->...m", A, r) + 2.0 * gamma * x
     pg = x - jnp.clip(x - g, 0.0, u)
     infeas = jnp.maximum(jnp.maximum(-x, x - u), 0.0)
     return jnp.maximum(jnp.max(jnp.abs(pg), axis=-1), jnp.max(infeas, axis=-1))

@@ -135,7 +135,7 @@ def initial_state(cfg: TrainConfig, params, ckpt):
                                       if k.startswith("ga_")})
         hist = {k: [float(x) for x in arrays[f"hist_{k}"]] for k in HISTORY_KEYS}
         return state, hist, int(state.generation)
-    x0 = np.asarray(PAPER_S, np.float32) if cfg.init_paper_s else None
+    x0 = np.asarray(cfg.paper_genome(), np.float32) if cfg.init_paper_s else None
     return ga.init(cfg.seed, params, x0), {k: [] for k in HISTORY_KEYS}, 0
 
 
@@ -240,10 +240,11 @@ def _plot(name: str):
     return getattr(plotting, name)
 
 
-def rollout_best_and_paper(sim, best_s):
-    """One recorded rollout of [best s, paper's s]: (summary, best metrics, paper metrics)."""
+def rollout_best_and_paper(sim, best_s, paper_genome):
+    """One recorded rollout of [best genome, the paper's s (+ this config's tuned gains)]:
+    (summary, best metrics, paper metrics)."""
     import jax.numpy as jnp
-    s = jnp.asarray(np.stack([np.asarray(best_s, np.float32), np.asarray(PAPER_S, np.float32)]))
+    s = jnp.asarray(np.stack([np.asarray(best_s, np.float32), np.asarray(paper_genome, np.float32)]))
     summary = sim.evaluate(s, record=True)
     return summary, metrics_from_summary(summary, sim, 0), metrics_from_summary(summary, sim, 1)
 
@@ -261,7 +262,7 @@ def write_outputs(out: Path, sim, cfg: TrainConfig, best_s: np.ndarray, hist: di
     traj = {k: np.asarray(v) for k, v in summary.trajectory.items()}
     t, cols = opensim_io.trajectory_columns(traj, index=0)
     opensim_io.write_sto(out / "trajectory.sto", t, cols, name="jaxgait_best")
-    profile = np.asarray(best_s)[None, :] * np.asarray(sim.feedforward)
+    profile = np.asarray(best_s)[None, :9] * np.asarray(sim.feedforward)
     _figure(warnings, "fig4_activations.png", lambda: _plot("plot_activations")(
         profile, out / "fig4_activations.png", toe_off_pct=float(sim.gait.toe_off_pct),
         title="feed-forward activations s * a_ff of the best s"))
@@ -302,7 +303,7 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int) -> i
     ga_best_s = np.asarray(state.best_x, np.float64)
     ga_best_cost = float(state.best_fitness)
     best_s, best_cost, refine_info = maybe_refine(sim, cfg, ga_best_s, ga_best_cost)
-    summary, metrics, paper_metrics = rollout_best_and_paper(sim, best_s)
+    summary, metrics, paper_metrics = rollout_best_and_paper(sim, best_s, cfg.paper_genome())
     paper_cost = paper_metrics["cost"]
     secs = timing["seconds"]
     result = {

@@ -8,7 +8,6 @@ mtimes are compared before and after). The end-to-end tests (a tiny train: popul
 """
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 
@@ -21,8 +20,6 @@ from jaxgait import io as jio
 from jaxgait import opensim_io
 from jaxgait import train as jtrain
 
-HAVE_SIM = importlib.util.find_spec("jaxgait.simulation") is not None
-needs_sim = pytest.mark.skipif(not HAVE_SIM, reason="jaxgait.simulation not importable yet")
 
 
 def snapshot(root):
@@ -218,20 +215,17 @@ def test_sto_round_trip(tmp_path):
 TINY = ["--population", "4", "--generations", "2", "--t-final", "0.3", "--seed", "3",
         "--no-progress"]
 OUTPUT_FILES = {"result.json", "metrics.json", "cost_history.csv", "fig3_cost.png",
-                "trajectory.sto", "checkpoint.npz"}
+                "fig4_activations.png", "fig5_stick.png", "trajectory.sto", "checkpoint.npz"}
 
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    if not HAVE_SIM:
-        pytest.skip("jaxgait.simulation not importable yet")
     out = tmp_path_factory.mktemp("e2e") / "run"
     rc = jtrain.main(TINY + ["--out", str(out)])
     assert rc == 0
     return out
 
 
-@needs_sim
 def test_tiny_train_outputs(tiny_run):
     names = {p.name for p in tiny_run.iterdir()}
     assert OUTPUT_FILES <= names, names
@@ -240,6 +234,7 @@ def test_tiny_train_outputs(tiny_run):
     assert len(res["best_s"]) == 9 and all(0.5 <= x <= 8.0 for x in res["best_s"])
     assert res["paper_s"] == list(jconfig.PAPER_S) and res["paper_cost"] is not None
     assert res["config"]["population"] == 4 and res["devices"] >= 1
+    assert res["warnings"] == []         # every figure was written
     assert set(res["versions"]) >= {"python", "jax", "jaxlib", "mujoco", "mujoco-mjx", "optax",
                                     "numpy", "jaxgait"}
     best = res["cost_history"]["best_ever"]
@@ -256,7 +251,6 @@ def test_tiny_train_outputs(tiny_run):
     assert lines[0].startswith("generation,best_cost,mean_cost") and len(lines) == 3
 
 
-@needs_sim
 def test_rerun_refused_then_overwrite(tiny_run, capsys):
     before = snapshot(tiny_run)
     assert jtrain.main(TINY + ["--out", str(tiny_run)]) == 2
@@ -264,7 +258,6 @@ def test_rerun_refused_then_overwrite(tiny_run, capsys):
     assert snapshot(tiny_run) == before
 
 
-@needs_sim
 def test_evaluate_cli(tiny_run, capsys):
     assert jeval.main([str(tiny_run)]) == 0
     printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -275,7 +268,6 @@ def test_evaluate_cli(tiny_run, capsys):
     assert printed["cost"] == pytest.approx(saved["cost"], rel=1e-3, abs=1e-5)
 
 
-@needs_sim
 def test_killed_run_resumes_identically(tiny_run, tmp_path, monkeypatch):
     out = tmp_path / "run"
     real_save = jtrain.save_ga_checkpoint

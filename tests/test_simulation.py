@@ -1,0 +1,268 @@
+"""The rollout (jaxgait.simulation): muscles in the loop, activation bounds, NaN isolation,
+determinism, the initial state, the trunk-feedback sign, and gradients (FD check and ≥ 2 s).
+
+Cost of this file on 2 CPU cores: dominated by XLA compilation (one forward rollout, one
+cost, one step, and two reverse-mode rollouts: float64 0.1 s and float32 2 s).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from jaxgait import body, controller, muscles
+from jaxgait import simulation as S
+from jaxgait.cost import WORST_COST, cost as cost_of
+from jaxgait.params import ActivationParams, ControllerParams, MuscleParams, SimParams
+
+MP = MuscleParams()
+AP = ActivationParams()
+PAPER_S = np.asarray(S.PAPER_S, np.float32)
+S_HI = np.full(9, 8.0, np.float32)
+S_NAN = PAPER_S.copy(); S_NAN[3] = np.nan
+S_INF = PAPER_S.copy(); S_INF[5] = np.inf
+
+
+def _pieces(sim):
+    """What initial_state / step need besides the genome (the Simulator's own arrays)."""
+    return dict(st=sim.statics, mx=sim.mx, data0=sim.data0, profile=sim._profile, ref=sim._ref,
+                q0=sim._q0, qd0=sim._qd0, speed=jnp.asarray(sim.gait.speed, sim.dtype))
+
+
+def _initial(sim, s):
+    p = _pieces(sim)
+    return S.initial_state(p["st"], jnp.asarray(s, sim.dtype), p["profile"], p["ref"], p["q0"],
+                           p["qd0"], p["speed"])
+
+
+def _leaves_equal(a, b):
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    return len(la) == len(lb) and all(np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
+                                      for x, y in zip(la, lb))
+
+
+def _row(tree, i):
+    return jax.tree_util.tree_map(lambda v: np.asarray(v)[i], tree)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return S.Simulator(sim_params=SimParams(t_final=0.3))
+
+
+@pytest.fixture(scope="module")
+def runs(sim):
+    """Batches of 4, all through the same compiled (P = 4, record=True) rollout."""
+    bad = np.stack([PAPER_S, S_NAN, S_HI, S_INF])
+    ref = np.stack([PAPER_S, 0.5 * PAPER_S, S_HI, S_INF])
+    return {
+        "bad_s": bad,
+        "bad": sim.evaluate(jnp.asarray(bad), record=True),
+        "ref": sim.evaluate(jnp.asarray(ref), record=True),
+        "ref2": sim.evaluate(jnp.asarray(ref), record=True),
+        "alone": [sim.evaluate(jnp.asarray(np.stack([s] * 4)), record=True) for s in (PAPER_S, S_HI, S_INF)],
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# (a) muscle force zero below slack
+# --------------------------------------------------------------------------------------------
+
+def test_tendon_force_zero_below_slack():
+    l_slack = np.asarray(MP.l_slack)
+    f_max = np.asarray(MP.f_max)
+    for dl in (-0.05, -1e-3, -1e-6, 0.0):
+        assert np.all(np.asarray(muscles.tendon_force(jnp.asarray(l_slack + dl), MP)) == 0.0)
+    f = np.asarray(muscles.tendon_force(jnp.asarray(l_slack * (1 + MP.ref_strain)), MP))
+    np.testing.assert_allclose(f, f_max, rtol=1e-5)           # F_max at the reference strain
+    assert np.all(np.asarray(muscles.tendon_force(jnp.asarray(l_slack + 1e-4), MP)) > 0.0)
+
+
+def test_slack_tendons_apply_no_force_in_the_step(sim):
+    """Inside a step: with every tendon slack (l_MTC - l_CE < l_slack) the body's motion does
+    not depend on how slack they are -- the muscles contribute no torque -- while a taut tendon
+    does change it."""
+    p = _pieces(sim)
+    st = p["st"]
+    s = jnp.asarray(PAPER_S)
+    state0 = _initial(sim, s)
+    thetas = jnp.stack([state0.qpos[jnp.array(d)] for d in body.LEG_DOFS])
+    l_mtc = jax.vmap(lambda th: muscles.mtc_length(th, MP))(thetas)
+    l_slack = jnp.asarray(MP.l_slack, jnp.float32)
+    step = jax.jit(lambda state: S.step(st, p["mx"], p["data0"], s, p["profile"], p["ref"], state)[0])
+
+    def with_slack(extra):   # l_SE = l_slack - extra
+        return dataclasses.replace(state0, l_ce=l_mtc - l_slack + extra)
+
+    a, b, taut = step(with_slack(1e-3)), step(with_slack(5e-3)), step(with_slack(-1e-3))
+    assert bool(a.alive) and bool(b.alive) and bool(taut.alive)
+    np.testing.assert_array_equal(np.asarray(a.qvel), np.asarray(b.qvel))
+    np.testing.assert_array_equal(np.asarray(a.qpos), np.asarray(b.qpos))
+    assert np.abs(np.asarray(taut.qvel) - np.asarray(a.qvel))[3:].max() > 1e-3
+
+
+# --------------------------------------------------------------------------------------------
+# (b) activation bounds
+# --------------------------------------------------------------------------------------------
+
+def test_activation_stays_in_delta_one(runs):
+    for key, rows in (("ref", (0, 1, 2, 3)), ("bad", (0, 2, 3))):
+        act = np.asarray(runs[key].trajectory["act"])[list(rows)]
+        assert act.shape[1] >= 20 and act.shape[-2:] == (2, 9)
+        assert np.all(np.isfinite(act))
+        assert np.all(act >= AP.delta) and np.all(act <= 1.0)
+    act = np.asarray(runs["ref"].trajectory["act"])
+    assert act[2].max() > 0.95            # s = 8: saturated excitation drives a to ~1
+    assert act.min() < AP.delta + 1e-3    # and some muscles sit at the baseline δ
+
+
+# --------------------------------------------------------------------------------------------
+# (c) NaN isolation
+# --------------------------------------------------------------------------------------------
+
+def test_nan_individual_does_not_contaminate_the_batch(sim, runs):
+    bad, ref = runs["bad"], runs["ref"]
+    # the other individuals are bitwise what they are next to a clean individual ...
+    for i in (0, 2, 3):
+        assert _leaves_equal(_row(bad, i), _row(ref, i)), i
+    # ... and what they are alone (a batch of copies of themselves)
+    for i, alone in zip((0, 2, 3), runs["alone"]):
+        assert _leaves_equal(_row(bad, i), _row(alone, 0)), i
+    # the NaN individual is flagged and frozen at its first step
+    assert bool(bad.diverged[1]) and bool(bad.fallen[1])
+    assert float(bad.fall_time[1]) == pytest.approx(sim.statics.dt, rel=1e-5)
+    assert not bool(bad.diverged[0]) and not bool(bad.diverged[2]) and not bool(bad.diverged[3])
+    for f in ("x_final", "y_min", "y_max", "barrier_mean", "fall_time", "mean_speed"):
+        assert np.all(np.isfinite(np.asarray(getattr(bad, f)))), f
+    # its cost is finite (the worst), the others' costs are unchanged
+    c = np.asarray(sim.cost(jnp.asarray(runs["bad_s"])))
+    assert np.all(np.isfinite(c))
+    assert c[1] == WORST_COST
+    c_sum = np.asarray(cost_of(bad, sim.l_dist, sim.cost_params))
+    np.testing.assert_allclose(c, c_sum, rtol=1e-6)
+    c_ref = np.asarray(cost_of(ref, sim.l_dist, sim.cost_params))
+    np.testing.assert_array_equal(c[[0, 2, 3]], c_ref[[0, 2, 3]])
+    # an infinite scale saturates the excitation; it is not a NaN
+    assert np.all(np.isfinite(np.asarray(runs["bad"].trajectory["qpos"])[3]))
+
+
+# --------------------------------------------------------------------------------------------
+# (g) determinism
+# --------------------------------------------------------------------------------------------
+
+def test_rollout_is_deterministic(runs):
+    assert _leaves_equal(runs["ref"], runs["ref2"])
+
+
+# --------------------------------------------------------------------------------------------
+# (h) initial state
+# --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("s", [PAPER_S, S_HI, np.full(9, 0.5, np.float32)], ids=["paper", "hi", "low"])
+def test_initial_state_on_ground_and_muscles_at_equilibrium(sim, s):
+    st = sim.statics
+    state = _initial(sim, s)
+    pts = np.asarray(body.contact_points(st.geom, state.qpos, st.hip_height))
+    assert abs(pts[:, 1].min()) < 1e-6
+    assert float(state.qvel[0]) == pytest.approx(float(sim.gait.speed), rel=1e-6)
+    com = np.asarray(body.trunk_com(st.geom, state.qpos, st.hip_height))
+    assert float(state.y_init) == pytest.approx(com[1], abs=1e-6)
+    a = np.asarray(state.act)
+    assert np.all((a >= AP.delta) & (a <= 1.0))
+    thetas = jnp.stack([state.qpos[jnp.array(d)] for d in body.LEG_DOFS])
+    l_mtc = jax.vmap(lambda th: muscles.mtc_length(th, MP))(thetas)
+    f_se = np.asarray(muscles.tendon_force(l_mtc - state.l_ce, MP))
+    f_ce = a * np.asarray(MP.f_max) * np.asarray(muscles.force_length(state.l_ce, MP))
+    # float32 bisection: |F_SE - a F_max f_l| within 1e-3 F_max
+    assert np.all(np.abs(f_se - f_ce) <= 1e-3 * np.asarray(MP.f_max)), np.abs(f_se - f_ce).max()
+    # and the tendons are not all slack (the muscles do carry the posture)
+    assert np.sum(f_se > 1.0) >= 4
+
+
+# --------------------------------------------------------------------------------------------
+# (f) trunk-feedback sign
+# --------------------------------------------------------------------------------------------
+
+def test_trunk_feedback_has_the_stabilising_sign():
+    """A forward-leaning trunk (pitch > θ_des) gives more gluteus and no more iliopsoas
+    excitation (less than a backward-leaning one), and the resulting hip moment Mᵀ(Δu F_max)
+    is an extension moment (< 0) for each leg; in MuJoCo a hip-extension torque pitches the
+    trunk backwards."""
+    cp = ControllerParams()
+    g = controller.gains_from(cp)
+    profile = jnp.full((101, 9), 0.3, jnp.float32)
+    s = jnp.ones(9, jnp.float32)
+    phase = jnp.array([0.0, 0.5], jnp.float32)
+    share = jnp.array([0.5, 0.5], jnp.float32)
+    u = lambda pitch, rate=0.0: np.asarray(controller.excitation(
+        s, profile, phase, jnp.float32(pitch), jnp.float32(rate), share, g, cp))
+    th = cp.theta_des
+    up, fwd, back = u(th), u(th + 0.1), u(th - 0.1)
+    ilio, glu = 0, 1
+    assert np.all(fwd[:, glu] > up[:, glu]) and np.all(fwd[:, ilio] <= up[:, ilio])
+    assert np.all(fwd[:, ilio] < back[:, ilio]) and np.all(back[:, glu] < fwd[:, glu])
+    # a trunk pitching forward (rate > 0) at θ_des is also pulled back
+    assert np.all(u(th, 1.0)[:, glu] > up[:, glu])
+    # only the trunk-feedback muscles change
+    changed = np.any(fwd != up, axis=0) | np.any(back != up, axis=0)
+    assert set(np.flatnonzero(changed)) <= set(cp.flexor_muscles) | set(cp.extensor_muscles)
+
+    f_max = np.asarray(MP.f_max)
+    rng = np.random.default_rng(0)
+    postures = [np.zeros(3), np.array([0.35, 0.1, 0.0]), np.array([-0.2, 0.05, -0.2])]
+    postures += list(rng.uniform([-0.3, 0.0, -0.3], [0.6, 1.0, 0.3], (5, 3)))
+    for leg in range(2):
+        for theta in postures:
+            M = np.asarray(muscles.moment_arms(jnp.asarray(theta, jnp.float32), MP))   # (9, 3)
+            tau = M.T @ ((fwd[leg] - up[leg]) * f_max)
+            assert tau[0] < 0.0, (leg, theta, tau)
+            assert np.all(np.abs(tau[1:]) < 1e-3 * abs(tau[0]))   # a pure hip moment
+
+    # the body's sign: a hip-extension torque on both hips pitches the trunk back (no gravity)
+    m = body.build_model()
+    m.opt.gravity[:] = 0.0
+    d = mujoco.MjData(m)
+    d.qpos[2] = th + 0.1
+    for leg in range(2):
+        d.qfrc_applied[body.LEG_DOFS[leg][0]] = -50.0
+    mujoco.mj_forward(m, d)
+    assert d.qacc[2] < 0.0
+
+
+# --------------------------------------------------------------------------------------------
+# (d), (e) gradients
+# --------------------------------------------------------------------------------------------
+
+def test_gradient_matches_central_differences_float64():
+    """d cost / d s over a 0.1 s rollout (100 steps), reverse mode vs central differences,
+    in float64. Tolerance: |∇_AD - ∇_FD| ≤ 1e-4 max|∇_FD| per component (h = 1e-4)."""
+    with jax.enable_x64(True):
+        sim = S.Simulator(sim_params=SimParams(t_final=0.1), dtype=jnp.float64)
+        f = sim.cost_fn()
+        vg = jax.jit(jax.value_and_grad(lambda s: f(s).sum()))
+        s0 = jnp.asarray(PAPER_S[None], jnp.float64)
+        c0, g = vg(s0)
+        g = np.asarray(g)[0]
+        assert g.dtype == np.float64 and np.all(np.isfinite(g))
+        h = 1e-4
+        fd = np.array([(float(vg(s0.at[0, i].add(h))[0]) - float(vg(s0.at[0, i].add(-h))[0])) / (2 * h)
+                       for i in range(9)])
+    assert np.isfinite(float(c0)) and np.abs(fd).max() > 0
+    err = np.abs(g - fd)
+    assert np.all(err <= 1e-4 * np.abs(fd).max()), (g, fd)
+
+
+def test_gradient_runs_through_two_seconds():
+    """jax.grad of the cost w.r.t. s through a 2 s (2000-step) rollout, float32: finite."""
+    sim = S.Simulator(sim_params=SimParams(t_final=2.0))
+    assert sim.n_steps >= 2000
+    f = sim.cost_fn()
+    vg = jax.jit(jax.value_and_grad(lambda s: f(s).sum()))
+    c, g = vg(jnp.asarray(PAPER_S[None]))
+    g = np.asarray(g)
+    assert np.isfinite(float(c))
+    assert np.all(np.isfinite(g)) and np.abs(g).max() > 0
