@@ -19,6 +19,8 @@ from jaxgait.params import ControllerParams, MuscleParams, SimParams
 np.set_printoptions(precision=3, suppress=True, linewidth=200)
 
 TUNED = ("kp", "bp", "theta_des", "track_kp", "track_kd", "track_cv", "track_cd", "swing_comp")
+#: + swing-leg knee / ankle target offsets (ControllerParams.swing_knee / swing_ankle)
+TUNED_SW = TUNED + ("swing_knee", "swing_ankle", "swing_pf_cut")
 
 CONFS = {
     # SIMBICON-like: stance hip = trunk PD (GLU+HAM / HFL), swing-hip compensation, world-frame
@@ -33,12 +35,40 @@ CONFS = {
 #           9 scales s                      kp   bp   th_des t_kp t_kd  cv    cd   comp
 LO = np.array([0.0] * 9 + [1.0, 0.05, 0.0, 5.0, 0.2, 0.0, 0.0, 0.0])
 HI = np.array([1.5] * 9 + [15.0, 1.5, 0.25, 40.0, 3.0, 0.5, 1.5, 1.5])
+CONFS["simbicon_swing"] = CONFS["simbicon_sync"]
+LO_SW = np.concatenate([LO, [0.0, 0.0, 0.0]])
+HI_SW = np.concatenate([HI, [0.5, 0.4, 1.0]])
 
 
-def make(conf, T, width=1.0):
-    ctrl = ControllerParams(tuned=TUNED, **CONFS[conf])
-    return S.Simulator(sim_params=SimParams(t_final=T), controller=ctrl,
-                       muscle_params=MuscleParams(width=width))
+def bounds(conf):
+    return (LO_SW, HI_SW) if conf == "simbicon_swing" else (LO, HI)
+
+
+def make(conf, T, width=1.0, robust=1, reduce="max"):
+    tuned = TUNED_SW if conf == "simbicon_swing" else TUNED
+    ctrl = ControllerParams(tuned=tuned, **CONFS[conf])
+    return S.Simulator(sim_params=SimParams(t_final=T, robust_samples=robust, robust_reduce=reduce),
+                       controller=ctrl, muscle_params=MuscleParams(width=width))
+
+
+def ga_robust(conf, T, P, gens, seed, K, x0=None, log=print):
+    """GA on the robust cost (SimParams.robust_samples = K, worst case over K initial conditions)."""
+    from jaxgait import ga
+    sim = make(conf, T, robust=K)
+    lo, hi = bounds(conf)
+    gp = ga.GAParams(population=P, lo=tuple(lo), hi=tuple(hi), dim=len(lo), elite=4)
+    st = ga.init(jax.random.PRNGKey(seed), gp, x0)
+    for gen in range(gens):
+        t0 = time.time()
+        pop, st = ga.ask(st, gp)
+        f = np.asarray(sim.cost(pop))
+        st = ga.tell(st, pop, jnp.asarray(f), gp)
+        o = np.argsort(f)
+        log(f"gen {gen} ({time.time() - t0:.0f} s): best {f[o[0]]:.2f} {f[o[1]]:.2f} {f[o[2]]:.2f} "
+            f"median {np.median(f):.1f}  genome {np.asarray(pop[o[0]])}", flush=True)
+        np.save(f"/tmp/ws/rga_{conf}_{seed}.npy", np.asarray(pop)[o])
+        np.save(f"/tmp/ws/rga_{conf}_{seed}_f.npy", f[o])
+    return st
 
 
 def report(out, genomes, k=10):
@@ -81,7 +111,18 @@ if __name__ == "__main__":
     ap.add_argument("--conf", default="simbicon")
     ap.add_argument("--ga", type=int, default=0, help="GA generations (0: random search)")
     ap.add_argument("--x0", default=None)
+    ap.add_argument("--K", type=int, default=0, help="robust GA with K initial conditions")
     a = ap.parse_args()
+    if a.K:
+        x0 = None
+        if a.x0:
+            x0 = np.load(a.x0)[:a.P // 2]
+            lo, hi = bounds(a.conf)
+            if x0.shape[1] < len(lo):      # extend a 17-gene population with zero extra genes
+                x0 = np.concatenate([x0, np.zeros((len(x0), len(lo) - x0.shape[1]))], 1)
+            x0 = jnp.asarray(x0, jnp.float32)
+        ga_robust(a.conf, a.T, a.P, a.ga, a.seed, a.K, x0)
+        raise SystemExit
     if a.ga:
         ga_search(a.conf, a.T, a.P, a.ga, a.seed, a.x0)
         raise SystemExit

@@ -35,7 +35,8 @@ def sample_profile(profile: jnp.ndarray, phase: jnp.ndarray) -> jnp.ndarray:
 
 
 #: The continuous controller gains (traced values, so a GA can tune them per individual).
-GAIN_NAMES = ("kp", "bp", "theta_des", "track_kp", "track_kd", "track_cv", "track_cd", "swing_comp")
+GAIN_NAMES = ("kp", "bp", "theta_des", "track_kp", "track_kd", "track_cv", "track_cd", "swing_comp",
+              "swing_knee", "swing_ankle", "swing_pf_cut")
 
 
 def gains_from(cp: ControllerParams, genome_tail=None, tuned: tuple[str, ...] = ()) -> dict:
@@ -133,10 +134,16 @@ def excitation(s, profile, phase, pitch, pitch_rate, load_share, g: dict,
     u = ff + fb
     if cp.tracking:
         ref = sample_profile(ref_profile, phase)                 # (2, 6): angles, velocities
+        # swing-leg knee-flexion / ankle-dorsiflexion target offsets (toe clearance; zero = off)
+        w_sw = 1.0 - load_share
+        ref = ref.at[:, 1].add(g["swing_knee"] * w_sw).at[:, 2].add(g["swing_ankle"] * w_sw)
         hip_w = (1.0 - load_share) if cp.stance_weighted else jnp.ones_like(phase)
         ut, e_hip = tracking_excitation(theta, theta_dot, ref[:, :3], ref[:, 3:], hip_w, g, cp,
                                         pitch, pitch_rate, speed_error, d_stance, return_hip=True)
         u = u + ut
         if cp.swing_comp_on:
             u = u + swing_compensation(e_hip, load_share, g, cp, profile.shape[-1])
+    # swing-leg plantarflexor (SOL, GAS) suppression, ControllerParams.swing_pf_cut (0 = off)
+    cut = 1.0 - jnp.clip(g["swing_pf_cut"], 0.0, 1.0) * (1.0 - load_share)
+    u = u.at[:, 5].multiply(cut).at[:, 8].multiply(cut)
     return jnp.clip(u, 0.0, 1.0)

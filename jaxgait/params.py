@@ -265,6 +265,16 @@ class ControllerParams:
     phase_sync: bool = False
     phase_hold: float = 0.97
     swing_comp: float = 1.0
+    #: Extension (zero = off), with tracking: offsets (rad) added to the knee-flexion and
+    #: ankle-dorsiflexion targets of a leg in proportion to its unloaded share (1 - load share),
+    #: i.e. in swing: toe clearance, like the swing-phase TA length feedback and knee flexion of
+    #: [GH10] and SIMBICON's swing targets (Yin et al. 2007).
+    swing_knee: float = 0.0
+    swing_ankle: float = 0.0
+    #: Extension (zero = off): the soleus and gastrocnemius excitations of a leg are scaled by
+    #: 1 - swing_pf_cut (1 - load share): plantarflexors silent in swing, as in [GH10] (SOL and
+    #: GAS are driven by stance force feedback only), so the weak TA can lift the toe.
+    swing_pf_cut: float = 0.0
     #: Names of gains (from controller.GAIN_NAMES) that the genome carries after the 9 scales,
     #: so that the GA tunes them too (empty = the paper: only s is tuned).
     tuned: tuple[str, ...] = ()
@@ -308,6 +318,17 @@ class SimParams:
     fall_height_frac: float = 0.65
     #: Joint far out of range: beyond the soft limit by this many degrees.
     joint_margin_deg: float = 30.0
+    #: Robustness [not in paper]: the cost (Simulator.cost) of each genome is reduced over this
+    #: many rollouts, the nominal one plus robust_samples - 1 from perturbed initial conditions
+    #: (initial forward speed × (1 + δv), initial trunk pitch + δθ, with δv, δθ spread
+    #: deterministically over [-robust_dv, robust_dv] × [-robust_dpitch, robust_dpitch]), all in
+    #: the same vmapped call. 1 = the nominal rollout only. ``Simulator.evaluate`` always returns
+    #: the nominal rollout's summary.
+    robust_samples: int = 1
+    robust_dv: float = 0.05
+    robust_dpitch: float = 0.02
+    #: How the K costs of a genome are reduced: "max" (worst case) or "mean".
+    robust_reduce: str = "max"
 
 
 def replace(obj, **changes):

@@ -278,12 +278,15 @@ def _subspace_min(p: _Problem, free, x, bs: _Basis):
     """
     xB = jnp.where(free, 0.0, x)
 
-    def sweep(_, y):
-        r = _residual(p.A, p.tau, xB + bs.Q @ y)
+    def sweep(y, accurate: bool):
+        z = xB + bs.Q @ y
+        r = _residual(p.A, p.tau, z) if accurate else p.tau - p.A @ z
         return y + _ls_solve(bs, r, -(bs.c / bs.s) * y)
 
-    y = lax.fori_loop(0, 1 + _N_REFINE, sweep, jnp.zeros(p.A.shape[0], p.A.dtype))
-    return xB + bs.Q @ y
+    # Plain residuals first, the (float32: compensated) accurate one in the last sweep.
+    y = lax.fori_loop(0, _N_REFINE, lambda _, y: sweep(y, False),
+                      jnp.zeros(p.A.shape[0], p.A.dtype))
+    return xB + bs.Q @ sweep(y, True)
 
 
 def _hess_solve(p: _Problem, free, bs: _Basis, rhs):
@@ -308,12 +311,15 @@ def _hess_solve(p: _Problem, free, bs: _Basis, rhs):
     return jnp.where(free, bs.Q @ eta + perp * inv_c, 0.0)
 
 
-def _tol_grad(p: _Problem, x):
-    """Rounding bound of the computed gradient, times _TOL_G: smaller multipliers are noise."""
+def _tol_grad(p: _Problem, x, r):
+    """Rounding bound of the gradient computed from the residual r = τ − A x, times _TOL_G:
+    smaller multipliers are noise."""
     eps = jnp.finfo(p.A.dtype).eps
     absA = jnp.abs(p.A)
-    r = _residual(p.A, p.tau, x)
     err_r = _residual_err(p.A, p.tau, x, r)
+    # Only the evaluation error of g counts here, not the error of x itself (one ulp of x can move
+    # g by more): a multiplier that is wrongly signed by that much is still worth a step, and a
+    # spurious one is caught by the anti-cycling test of the active-set loop.
     return _TOL_G * (absA.T @ (err_r + eps * jnp.abs(r)) + eps * 2.0 * p.gamma * jnp.abs(x))
 
 
@@ -338,8 +344,9 @@ def _solve_core(A, tau, upper, gamma, max_iter: int) -> SolveInfo:
 
         # --- feasible: x = z, check the multipliers of the fixed variables.
         xf = jnp.where(free, jnp.clip(z, 0.0, p.u), x)
-        g = _grad(p, xf)
-        tol_g = _tol_grad(p, xf)
+        r = _residual(p.A, p.tau, xf)
+        g = -(p.A.T @ r) + 2.0 * p.gamma * xf
+        tol_g = _tol_grad(p, xf, r)
         at_up = xf >= p.u
         viol = jnp.where(at_up, g, -g)          # > 0: the bound's multiplier has the wrong sign
         viol = jnp.where(free | p.pinned, 0.0, viol)
@@ -575,12 +582,14 @@ def _residual_nd(A, tau, x):
     return A, tau, x, res(A, tau, x)
 
 
+@jax.jit
 def objective(A, tau, gamma, x) -> jnp.ndarray:
     """f(x) = ½‖τ − A x‖² + γ‖x‖² (accurate residual in float32); one problem or batched."""
     A, tau, x, r = _residual_nd(A, tau, x)
     return 0.5 * jnp.sum(r * r, axis=-1) + jnp.asarray(gamma, x.dtype) * jnp.sum(x * x, axis=-1)
 
 
+@jax.jit
 def kkt_residual(A, tau, upper, gamma, x) -> jnp.ndarray:
     r"""Largest KKT violation at x: max(‖x − Π_[0,u](x − ∇f(x))‖_∞, ‖infeasibility‖_∞).
 

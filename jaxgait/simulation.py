@@ -282,7 +282,7 @@ def _mjx_full_m(mx, data):
 # Initial state
 # ------------------------------------------------------------------------------------------
 
-def initial_state(st: Statics, genome, profile, ref, q0_legs, qd0_legs, speed) -> SimState:
+def initial_state(st: Statics, genome, profile, ref, q0_legs, qd0_legs, speed, dpitch=0.0) -> SimState:
     """The state at right heel strike, from the gait data (see docs/simulation.md).
 
     q0_legs, qd0_legs: (2, 3) joint angles / velocities of the right leg at 0 % and the left leg
@@ -295,7 +295,7 @@ def initial_state(st: Statics, genome, profile, ref, q0_legs, qd0_legs, speed) -
     qvel = jnp.zeros(9, dtype).at[0].set(speed).at[3:6].set(qd0_legs[0]).at[6:9].set(qd0_legs[1])
     phase0 = jnp.array([0.0, 0.5], dtype)
     g = controller.gains_from(st.ctrl, genome[9:], st.ctrl.tuned)
-    qpos = qpos.at[2].set(g["theta_des"])
+    qpos = qpos.at[2].set(g["theta_des"] + dpitch)      # dpitch: SimParams.robust_* perturbation
     pts = body.contact_points(st.geom, qpos, st.hip_height)
     qpos = qpos.at[1].set(-jnp.min(pts[:, 1]))
     u0 = controller.excitation(genome[:9], profile, phase0, qpos[2], 0.0, jnp.array([0.5, 0.5], dtype),
@@ -338,12 +338,12 @@ def _summarize(st: Statics, state: SimState, trajectory) -> Summary:
 
 
 def rollout_one(st: Statics, mx, data0, genome, profile, ref, q0_legs, qd0_legs, speed, n_steps: int,
-                record: bool = False) -> Summary:
+                record: bool = False, dpitch=0.0) -> Summary:
     """Simulate one individual for ``n_steps`` steps (pure; vmap it over s).
 
     profile: (T, 9) a_ff; ref: (T, 6) the data's right-leg joint angles and velocities.
     """
-    state = initial_state(st, genome, profile, ref, q0_legs, qd0_legs, speed)
+    state = initial_state(st, genome, profile, ref, q0_legs, qd0_legs, speed, dpitch)
 
     def one(carry, _):
         state = carry
@@ -437,8 +437,32 @@ class Simulator:
                                   record)
         return jax.vmap(f)(s_batch.astype(self.dtype))
 
+    def _perturbations(self):
+        """(K,) speed factors and (K,) pitch offsets of SimParams.robust_samples; index 0 nominal,
+        the others on a deterministic low-discrepancy (golden-angle) spread over the box."""
+        sp = self.sim_params
+        K = max(int(sp.robust_samples), 1)
+        k = np.arange(1, K)
+        u = 2.0 * np.mod(k * 0.6180339887, 1.0) - 1.0
+        w = 2.0 * np.mod(k * 0.7548776662 + 0.5, 1.0) - 1.0
+        fv = np.concatenate([[1.0], 1.0 + sp.robust_dv * u])
+        dp = np.concatenate([[0.0], sp.robust_dpitch * w])
+        return jnp.asarray(fv, self.dtype), jnp.asarray(dp, self.dtype)
+
     def _cost_impl(self, s_batch):
-        return cost_fn(self._evaluate_impl(s_batch), self.l_dist, self.cost_params)
+        if self.sim_params.robust_samples <= 1:
+            return cost_fn(self._evaluate_impl(s_batch), self.l_dist, self.cost_params)
+        # Robustness (SimParams.robust_samples): vmap over individual × perturbation, reduce per
+        # individual.
+        fv, dp = self._perturbations()
+        v0 = jnp.asarray(self.gait.speed, self.dtype)
+        f = lambda s, fvk, dpk: rollout_one(self.statics, self.mx, self.data0, s, self._profile,
+                                            self._ref, self._q0, self._qd0, v0 * fvk,
+                                            self.n_steps, False, dpk)
+        f_k = jax.vmap(f, in_axes=(None, 0, 0))
+        out = jax.vmap(lambda s: f_k(s, fv, dp))(s_batch.astype(self.dtype))   # leading (P, K)
+        c = cost_fn(out, self.l_dist, self.cost_params)
+        return jnp.max(c, axis=1) if self.sim_params.robust_reduce == "max" else jnp.mean(c, axis=1)
 
     # public API -----------------------------------------------------------------------------
     def evaluate(self, s_batch, record: bool = False) -> Summary:

@@ -1,0 +1,175 @@
+"""Benchmark: rollout steps/s against batch size, next to bare ``mjx.step`` (issue 3 §10).
+
+For each batch size P:
+
+* full: ``Simulator.evaluate`` of P individuals (scales around the paper's s, ±20 %) for
+  ``--steps`` steps: contact, 18 muscles, controller, the implicit integrator, safety;
+* bare: ``mjx.step`` on the same MJCF (``body.build_model``; constraints and contacts disabled
+  in the MJCF) with zero applied forces, ``vmap`` over P, ``lax.scan`` over the same number of
+  steps, starting from the same standing posture.
+
+Both are jitted, timed after compilation with ``block_until_ready``, best of ``--repeats``.
+steps/s counts model steps: P x steps / seconds. Memory per individual: the bytes of one
+``SimState`` plus one MJX ``Data`` (what a rollout carries per individual), and on a GPU the
+peak device memory (``device.memory_stats()``) divided by P.
+
+    python experiments/benchmark_rollout.py              # CPU: P = 1, 64, 1024
+    python experiments/benchmark_rollout.py --quick      # CPU: P = 64 only (< 2 min)
+    python experiments/benchmark_rollout.py --gpu        # GPU: P = 1024, 8192, 65536
+    python experiments/benchmark_rollout.py --json       # one JSON object per batch size
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+CPU_BATCHES = (1, 64, 1024)
+GPU_BATCHES = (1024, 8192, 65536)
+
+
+def _nbytes(tree) -> int:
+    return int(sum(np.dtype(x.dtype).itemsize * int(np.prod(x.shape)) for x in jax.tree_util.tree_leaves(tree)))
+
+
+def _best(fn, arg, repeats: int) -> tuple[float, float]:
+    """(compile+first-run seconds, best-of-repeats seconds)."""
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(arg))
+    first = time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(arg))
+        best = min(best, time.perf_counter() - t0)
+    return first, best
+
+
+def make_bare(mj_model, n_steps: int):
+    """jitted (P, 9) qpos -> final (qpos, qvel): bare mjx.step, zero forces, scan over steps."""
+    from mujoco import mjx
+
+    mx = mjx.put_model(mj_model)
+    d0 = mjx.make_data(mx)
+
+    def one(qpos):
+        d = d0.replace(qpos=qpos, qfrc_applied=jnp.zeros_like(d0.qfrc_applied))
+
+        def body(d, _):
+            return mjx.step(mx, d), None
+
+        d, _ = jax.lax.scan(body, d, None, length=n_steps)
+        return d.qpos, d.qvel
+
+    return jax.jit(jax.vmap(one)), d0
+
+
+def bench(batches, n_steps: int, repeats: int, dt: float, seed: int = 0):
+    from jaxgait import simulation as S
+    from jaxgait.params import SimParams
+
+    sim = S.Simulator(sim_params=SimParams(t_final=n_steps * dt, dt=dt))
+    assert sim.n_steps == n_steps
+    dev = jax.devices()[0]
+    bare_fn, d0 = make_bare(sim.mj_model, n_steps)
+    # memory carried per individual
+    state = jax.eval_shape(lambda s: S.initial_state(sim.statics, s, sim._profile, sim._ref, sim._q0,
+                                                     sim._qd0, jnp.asarray(sim.gait.speed, sim.dtype)),
+                           jnp.zeros(sim.genome_size if hasattr(sim, "genome_size") else 9, sim.dtype))
+    state_bytes, data_bytes = _nbytes(state), _nbytes(d0)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for P in batches:
+        s = np.asarray(S.PAPER_S, np.float32)[None] * rng.uniform(0.8, 1.2, (P, 9)).astype(np.float32)
+        s = jax.device_put(jnp.asarray(s), dev)
+        q = jax.device_put(jnp.zeros((P, 9), jnp.float32), dev)   # standing, legs straight
+        full_first, full_t = _best(lambda x: sim.evaluate(x).x_final, s, repeats)
+        bare_first, bare_t = _best(bare_fn, q, repeats)
+        full = P * n_steps / full_t
+        bare = P * n_steps / bare_t
+        row = {
+            "batch": P, "full_steps_per_s": full, "bare_mjx_steps_per_s": bare, "ratio": full / bare,
+            "device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}", "horizon": n_steps,
+            "dt_s": dt, "full_s": full_t, "bare_s": bare_t, "full_compile_s": full_first - full_t,
+            "bare_compile_s": bare_first - bare_t, "repeats": repeats,
+            "state_bytes_per_individual": state_bytes, "mjx_data_bytes_per_individual": data_bytes,
+        }
+        try:
+            stats = dev.memory_stats()
+        except Exception:  # noqa: BLE001 - CPU backends may not implement it
+            stats = None
+        if stats and "peak_bytes_in_use" in stats:
+            row["peak_device_bytes"] = int(stats["peak_bytes_in_use"])
+            row["peak_device_bytes_per_individual"] = stats["peak_bytes_in_use"] / P
+        rows.append(row)
+    return rows
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--gpu", action="store_true", help="GPU batch sizes 1024, 8192, 65536")
+    ap.add_argument("--quick", action="store_true", help="CPU batch 64 only, short horizon")
+    ap.add_argument("--json", action="store_true", help="one JSON object per batch size")
+    ap.add_argument("--batches", type=int, nargs="+", help="override the batch sizes")
+    ap.add_argument("--steps", type=int, help="steps per rollout (default 200 CPU, 1000 GPU, 100 quick)")
+    ap.add_argument("--repeats", type=int, help="timed repeats after compilation (best of)")
+    ap.add_argument("--dt", type=float, default=1e-3)
+    args = ap.parse_args(argv)
+
+    if args.gpu:
+        if jax.default_backend() != "gpu":
+            raise SystemExit(f"--gpu: no GPU backend (jax.default_backend() = {jax.default_backend()})")
+        batches, steps, repeats = GPU_BATCHES, 1000, 3
+    elif args.quick:
+        batches, steps, repeats = (64,), 100, 2
+    else:
+        batches, steps, repeats = CPU_BATCHES, 200, 3
+    batches = tuple(args.batches or batches)
+    steps = args.steps or steps
+    repeats = args.repeats or repeats
+
+    rows = bench(batches, steps, repeats, args.dt)
+    if args.json:
+        for r in rows:
+            print(json.dumps(r))
+        return rows
+    dev = rows[0]["device"]
+    print(f"# rollout benchmark: {dev} ({_cpu_name()}, {jax.local_device_count()} device(s)), "
+          f"{steps} steps of {args.dt * 1e3:g} ms, best of {repeats}, jax {jax.__version__}")
+    print("| batch | full steps/s | bare mjx.step steps/s | ratio full/bare | full s | bare s | compile full / bare s |")
+    print("|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r['batch']} | {r['full_steps_per_s']:.3g} | {r['bare_mjx_steps_per_s']:.3g} | {r['ratio']:.2f} "
+              f"| {r['full_s']:.3f} | {r['bare_s']:.3f} | {r['full_compile_s']:.0f} / {r['bare_compile_s']:.0f} |")
+    r = rows[0]
+    print(f"memory per individual: SimState {r['state_bytes_per_individual']} B + MJX Data "
+          f"{r['mjx_data_bytes_per_individual']} B = "
+          f"{r['state_bytes_per_individual'] + r['mjx_data_bytes_per_individual']} B")
+    for r in rows:
+        if "peak_device_bytes" in r:
+            print(f"  batch {r['batch']}: peak device memory {r['peak_device_bytes'] / 2**20:.1f} MiB "
+                  f"= {r['peak_device_bytes_per_individual'] / 1024:.1f} KiB per individual")
+    return rows
+
+
+if __name__ == "__main__":
+    main()
