@@ -113,16 +113,20 @@ def run_case(name, n_frames, n_legs, gamma, repeats, scipy_frames, dtype, seed=0
 
     ns = min(n, scipy_frames) if scipy_frames else n
     sub = slice(0, ns)
-    t_sp = time_best(lambda: scipy_solve_loop(A[sub], tau[sub], upper[sub], gamma),
+    # scipy gets the same data as jaxgait (rounded to the benchmark dtype), in float64.
+    A64, t64, u64 = (np.asarray(v[sub], dtype).astype(np.float64) for v in (A, tau, upper))
+    g64 = float(np.asarray(gamma, dtype))
+    t_sp = time_best(lambda: scipy_solve_loop(A64, t64, u64, g64),
                      max(1, min(repeats, 3 if ns <= 500 else 1)))
-    Xs = scipy_solve_loop(A[sub], tau[sub], upper[sub], gamma)
+    Xs = scipy_solve_loop(A64, t64, u64, g64)
 
-    # Agreement on the scipy subset: relative objective (floor 1e-6 · f(0)), KKT residual.
-    A64, t64, u64 = A[sub], tau[sub], upper[sub]
-    f_j = objective(A64, t64, gamma, X[sub])
-    f_s = objective(A64, t64, gamma, Xs)
+    # Agreement on the scipy subset: objective difference relative to max(f_scipy, floor·f(0)),
+    # floor 1e-6 (float64) / 1e-2 (float32), as in tests/test_qp.py; and the KKT residual.
+    floor = 1e-6 if np.dtype(dtype) == np.float64 else 1e-2
+    f_j = objective(A64, t64, g64, X[sub])
+    f_s = objective(A64, t64, g64, Xs)
     f_0 = 0.5 * np.sum(t64 * t64, -1)
-    rel = (f_j - f_s) / np.maximum(f_s, 1e-6 * f_0)
+    rel = (f_j - f_s) / np.maximum(f_s, floor * f_0)
     kkt = np.asarray(qp.kkt_residual(jnp.asarray(A64, dtype), jnp.asarray(t64, dtype),
                                      jnp.asarray(u64, dtype), gj, jnp.asarray(X[sub], dtype)))
     kkt_rel = kkt / np.max(np.abs(np.einsum("njm,nj->nm", A64, t64)), -1)
@@ -146,6 +150,8 @@ def run_case(name, n_frames, n_legs, gamma, repeats, scipy_frames, dtype, seed=0
         "speedup": fps_jax / fps_sp,
         "max_rel_objective_vs_scipy": float(np.max(rel)),
         "min_rel_objective_vs_scipy": float(np.min(rel)),
+        "max_abs_objective_diff_over_f0": float(np.max(np.abs(f_j - f_s) / f_0)),
+        "rel_objective_floor": floor,
         "max_kkt_rel": float(np.max(kkt_rel)),
         "repeats": repeats,
     }
@@ -193,7 +199,8 @@ def main(argv=None):
                   f"  scipy   : {r['scipy_problems_per_s']:12.0f} problems/s  "
                   f"(best {r['scipy_best_s'] * 1e3:.1f} ms)\n"
                   f"  speedup : {r['speedup']:.0f}x   objective vs scipy: rel diff in "
-                  f"[{r['min_rel_objective_vs_scipy']:.1e}, {r['max_rel_objective_vs_scipy']:.1e}], "
+                  f"[{r['min_rel_objective_vs_scipy']:.1e}, {r['max_rel_objective_vs_scipy']:.1e}] "
+                  f"(negative: jaxgait lower), max |df|/f(0) {r['max_abs_objective_diff_over_f0']:.1e}, "
                   f"max KKT (rel) {r['max_kkt_rel']:.1e}")
 
 

@@ -30,26 +30,39 @@ Algorithm (:func:`_solve_core`): a primal active-set method for box-constrained 
 (the box form of Stark & Parker's BVLS, 1995), exact for small n, with a fixed iteration cap
 so that it runs under ``jax.jit`` in a ``lax.while_loop``:
 
-1. Start: solve the subspace problem with every non-pinned variable free and clip the result
-   to the box; variables that were clipped are fixed at their bound (a feasible start).
-2. Iterate: z = minimizer of f over the free variables, the fixed ones held at their bounds
-   (an n×n masked SPD system, solved by an unrolled Cholesky factorisation).
+1. Start: minimize f with every non-pinned variable free and clip the result to the box;
+   variables that were clipped are fixed at their bound (a feasible start).
+2. Iterate: z = minimizer of f over the free set F, the fixed variables B held at their bounds.
    * If z is feasible, x ← z. If every fixed variable's multiplier has the right sign (within
-     a rounding tolerance), x is optimal: stop. Otherwise free the fixed variable with the
+     its rounding error), x is optimal: stop. Otherwise free the fixed variable with the
      largest predicted decrease g_i² / H_ii.
    * If z is infeasible, step x ← x + α(z − x) with the largest α ∈ [0, 1] that stays in the
      box, and fix the variable that blocks the step at that bound.
-   The objective never increases; the method terminates in finitely many steps (at most
-   ``max_iter``, default 3 n).
+   * Anti-cycling: if the variable freed in the previous step blocks the next one at α = 0 (its
+     multiplier was rounding noise), stop at the previous x.
+   The objective never increases; the method ends in finitely many steps (cap ``max_iter``,
+   default 3 n, the start included; gait frames take 2-11).
 
-Rank deficiency. A is 3×9, so with γ = 0 the free-set Hessian is singular and the minimizer is
-not unique. The subspace systems are solved with a tiny internal Tikhonov shift δ_i (relative
-to diag(AᵀA), ~1e-10 in float64 / 1e-5 in float32) followed by two proximal refinement sweeps
-z ← z + (H_FF + δ)⁻¹(b_F − H_FF z) with the same factor. The refinement removes the shift's
-bias along every direction with curvature ≫ δ (so f is unchanged to rounding), and along the
-null space of H_FF it keeps the component of the start (zero): the solver returns, robustly,
-the (near) minimum-norm minimizer on its free set. Only the objective is unique; tests compare
-objectives.
+Subspace problem (range-space, exact for m = n_j ≪ n). With τ' = τ − A_B x_B, the minimizer
+over x_F is x_F = (A_FᵀA_F + 2γI)⁻¹A_Fᵀτ' = A_Fᵀ(A_F A_Fᵀ + 2γI)⁻¹τ': it lies in range(A_Fᵀ),
+at most 3-dimensional. So A_Fᵀ = QR (Gram-Schmidt, twice; a column whose new part is below
+4 n eps ‖A_F‖ is dropped: numerical rank deficiency), x_F = Q y, and y solves the 3-unknown
+least-squares problem min ‖[Rᵀ; √(2γ) I] y − [τ'; 0]‖, by Givens rotations (the normal
+matrix is never formed), refined twice against the residual of the true A. Consequences:
+
+* Rank deficiency / non-uniqueness. A is 3×9: with γ = 0 the minimizer is not unique. The
+  solver returns the one in range(A_Fᵀ), i.e. the minimum-norm minimizer on its free set,
+  deterministically; nothing is added along null(A_F), where f is flat. Only the objective is
+  unique; tests compare objectives. No Tikhonov term changes the problem (a shift of size
+  (eps ‖A‖)² only keeps the 3×3 factor invertible when γ = 0 and a column was dropped).
+* Accuracy. Rounding errors are those of QR on [Rᵀ; √(2γ) I] (cond(A_F), not its square).
+  In float32 the residual τ − Ax is evaluated as if in twice the precision (error-free
+  transformations, :func:`_residual`), so the fit is not limited to eps·‖τ‖. Still, float32
+  stores x to eps only, which moves g by ~eps ‖A‖²‖x‖: the split of torque among redundant
+  muscles (decided by γ‖x‖²) is resolved in float32 only while 2γ ≫ eps_f32 ‖A‖². For the
+  gait A (‖A‖² ~ 1e5) float32 activations match float64 to ~1e-7 for γ ≥ 0.1, ~1e-3 at
+  γ = 0.01, and single frames differ by up to ~0.1 at γ = 1e-3 (objectives agree to ~1e-6 f(0)
+  or better in all cases). Use float64 for small γ when the activations themselves matter.
 
 Differentiation (``jax.custom_jvp``, so both ``jax.jvp`` and ``jax.grad`` work). At the solution
 with free set F and fixed set B (x_B at its bounds), stationarity on F reads
@@ -58,7 +71,8 @@ their upper bound and 0 at the lower bound, is
 
     H_FF dx_F = [dAᵀ(τ − Ax) + Aᵀ(dτ − dA x) − 2 dγ x − H dx_B]_F,
 
-solved with the same factorisation. This is the derivative of the solution map wherever strict
+solved with the same Q, R: on span(Q) with the 3×3 factor, on its complement by dividing by
+2γ (for γ = 0 that part, the direction along which the minimizer is not unique, is set to 0). This is the derivative of the solution map wherever strict
 complementarity holds (no active bound with a zero multiplier); at degenerate points it is the
 one-sided derivative of the active set found by the solver. For pinned variables (u_i = 0) the
 derivative w.r.t. u_i is 1 if the variable pushes on the bound (g_i < 0), else 0, the
@@ -87,8 +101,9 @@ __all__ = ["solve", "solve_checked", "solve_batch", "solve_info", "kkt_residual"
 # A column of A_Fᵀ whose part orthogonal to the previous ones is below
 # _RANK_TOL · n · eps · max‖column‖ is dropped: numerical rank deficiency of the free set.
 _RANK_TOL = 4.0
-# Refinement sweeps per subspace solve, after the first solve (each: a residual with the true A
-# and a 3×3 least-squares solve with the stored factor).
+# Sweeps of the subspace solve: _N_REFINE with the plain residual, then one with the accurate
+# (float32: compensated) residual. Each sweep is a 3×3 least-squares solve for a correction, with
+# the residual of the true A (iterative refinement).
 _N_REFINE = 2
 # Multiplier tolerance, in units of eps × (the rounding bound of the computed gradient).
 _TOL_G = 1.0
@@ -486,7 +501,7 @@ def solve(A, tau, upper, gamma, *, max_iter: int | None = None) -> jnp.ndarray:
       max_iter: active-set iteration cap (static); default 3 n_m.
     Returns:
       x: (n_m,) minimizer, dtype of the (promoted) inputs. For γ = 0 and rank-deficient A the
-      minimizer is not unique; x is then the near minimum-norm one on its free set.
+      minimizer is not unique; x is then the minimum-norm one on its free set (x_F ∈ range(A_Fᵀ)).
 
     KKT at the returned x: 0 ≤ x ≤ u, g = Aᵀ(Ax − τ) + 2γx is 0 on free variables, ≥ 0 at
     x_i = 0, ≤ 0 at x_i = u_i (see the module docstring, :func:`kkt_residual`).

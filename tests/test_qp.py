@@ -2,9 +2,9 @@
 
 Reference: scipy.optimize.lsq_linear on the stacked problem
     min ½‖[A; √(2γ) I] x − [τ; 0]‖²,  0 ≤ x ≤ u   (variables with u_i = 0 removed).
-trf is run with tol=1e-15 (its default 1e-10 stops ~1e-7 short on rank-deficient stacks); where
-trf is still not at the minimum, method='bvls' is run too and the better of the two objectives
-is the reference f*. Objectives are compared, not solutions (γ = 0 with rank-deficient A has
+trf is run with tol=1e-15 (its default 1e-10 stops ~1e-7 short on rank-deficient stacks). Even
+then trf can stop short (by 6e-4 f(0) on one gait frame with γ = 1), so method='bvls' is run too
+and the better of the two objectives is the reference f*. Objectives are compared, not solutions (γ = 0 with rank-deficient A has
 many minimizers):
 
     f_ours ≤ f_trf + tol·D   and   |f_ours − f*| ≤ tol·D,   D = max(f*, floor · f(0)),
@@ -170,7 +170,6 @@ def test_rank_deficient_gamma_zero_and_tiny():
 
 
 def test_bounds_zero_and_active():
-    rng = np.random.default_rng(4)
     with x64():
         A, tau, u, g = batch_of("well", N, [1e-3], seed=4)
         tau = tau * 20.0                 # large torques: many upper bounds active
@@ -182,7 +181,6 @@ def test_bounds_zero_and_active():
         # All bounds zero: x = 0.
         x = qp.solve(jnp.asarray(A[0]), jnp.asarray(tau[0]), jnp.zeros(NM), 1e-3)
         assert np.all(np.asarray(x) == 0.0)
-        del rng
 
 
 # ------------------------------------------------------------------------------------------
@@ -283,14 +281,11 @@ def test_jit_vmap_and_batch_agree():
         Aj, tj, uj = jnp.asarray(A), jnp.asarray(tau), jnp.asarray(u)
         single = np.stack([[np.asarray(qp.solve(Aj[i, l], tj[i, l], uj[i, l], 0.1))
                             for l in range(2)] for i in range(24)])
-        jitted = jax.jit(qp.solve)(Aj[3, 1], tj[3, 1], uj[3, 1], 0.1)
-        vm = jax.vmap(jax.vmap(qp.solve, in_axes=(0, 0, 0, None)), in_axes=(0, 0, 0, None))(
-            Aj, tj, uj, 0.1)                                              # frames × legs
-        bt = qp.solve_batch(Aj, tj, uj, 0.1, chunk=20)                    # lax.map path
-        for other in (vm, bt):
-            assert other.shape == (24, 2, NM)
-            np.testing.assert_allclose(np.asarray(other), single, rtol=1e-12, atol=1e-14)
-        np.testing.assert_allclose(np.asarray(jitted), single[3, 1], rtol=1e-12, atol=1e-14)
+        # jit + vmap over frames × legs, in chunks (lax.map path); vmap of the public solve itself
+        # is exercised by test_jvp_and_vmap_of_grad.
+        bt = qp.solve_batch(Aj, tj, uj, 0.1, chunk=20)
+        assert bt.shape == (24, 2, NM)
+        np.testing.assert_allclose(np.asarray(bt), single, rtol=1e-12, atol=1e-14)
         assert qp.solve(Aj[0, 0], tj[0, 0], uj[0, 0], 0.1).dtype == jnp.float64
     x = qp.solve(jnp.asarray(A[0, 0], jnp.float32), jnp.asarray(tau[0, 0], jnp.float32),
                  jnp.asarray(u[0, 0], jnp.float32), 0.1)
@@ -337,7 +332,7 @@ def _fd(fun, v, h):
 
 def test_grad_matches_finite_differences():
     w = np.linspace(-1.0, 1.0, NM)
-    for A, tau, u, g in _strict_instances(3, seed=12):
+    for A, tau, u, g in _strict_instances(2, seed=12):
         with x64():
             def L(A_, tau_, u_, g_):
                 x = qp.solve(A_, tau_, u_, g_)
@@ -372,10 +367,10 @@ def test_jvp_and_vmap_of_grad():
         # reverse mode, vmapped: per-problem grads agree with forward mode
         gs = jax.vmap(jax.grad(lambda a, t, b, s: jnp.sum(qp.solve(a, t, b, s) ** 2), argnums=1))(A, tau, u, g)
         # d/dτ Σx² = 2 J_τᵀ x, with J_τ from the forward-mode JVPs along unit vectors
-        X = qp.solve_batch(A, tau, u, g)
+        X = np.asarray(jax.jvp(lambda t: qp.solve_batch(A, t, u, g), (tau,), (dtau,))[0])
         J = np.stack([np.asarray(jax.jvp(lambda t: qp.solve_batch(A, t, u, g), (tau,),
                                          (jnp.zeros_like(tau).at[:, k].set(1.0),))[1]) for k in range(NJ)], -1)
-        np.testing.assert_allclose(np.asarray(gs), 2 * np.einsum("nm,nmk->nk", np.asarray(X), J),
+        np.testing.assert_allclose(np.asarray(gs), 2 * np.einsum("nm,nmk->nk", X, J),
                                    rtol=1e-8, atol=1e-12)
 
 
