@@ -68,6 +68,9 @@ class TrainConfig:
     # Simulation
     t_final: float = 5.0
     dt: float = 1e-3
+    #: Rollouts per individual in the GA cost (SimParams.robust_samples): the nominal one plus
+    #: perturbed initial conditions; the worst cost counts. 1 = the paper's single rollout.
+    robust_samples: int = 1
     #: Gait data file (None: the embedded default data).
     data: str | None = None
     # Controller extensions (off = paper-faithful)
@@ -115,7 +118,8 @@ class TrainConfig:
         return tuple(PAPER_S) + tuple(float(getattr(cp, k)) for k in self.tuned)
 
     def sim_params(self, t_final: float | None = None) -> SimParams:
-        return SimParams(dt=self.dt, t_final=self.t_final if t_final is None else float(t_final))
+        return SimParams(dt=self.dt, t_final=self.t_final if t_final is None else float(t_final),
+                         robust_samples=self.robust_samples)
 
     def ga_params(self, population: int | None = None):
         from .ga import GAParams
@@ -159,7 +163,7 @@ _COST_FIELDS = {f.name for f in dataclasses.fields(CostParams)}
 _MUSCLE_FIELDS = {"width", "ref_strain", "c", "vmax_factor", "K", "N", "r_hip", "r_knee",
                   "r_knee_bi", "r_ta", "r_ankle"}
 
-_INT = {"population", "generations", "seed", "elite", "tournament", "refine_steps"}
+_INT = {"population", "generations", "seed", "elite", "tournament", "refine_steps", "robust_samples"}
 _FLOAT = {"crossover_rate", "sbx_eta", "blx_alpha", "mutation_sigma", "mutation_rate", "t_final",
           "dt", "refine_lr", "refine_clip"}
 _BOOL = {"init_paper_s", "phase_reset", "stance_weighted", "progress"}
@@ -316,6 +320,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ConfigError(f"dt must be in (0, 0.01] s, got {cfg.dt}")
     if cfg.dt > cfg.t_final:
         raise ConfigError(f"dt ({cfg.dt}) must not exceed t_final ({cfg.t_final})")
+    if not 1 <= cfg.robust_samples <= 64:
+        raise ConfigError(f"robust_samples must be in 1..64, got {cfg.robust_samples}")
     if cfg.seed < 0:
         raise ConfigError(f"seed must be >= 0, got {cfg.seed}")
     for name in ("lo", "hi"):
