@@ -67,7 +67,7 @@ class TrainConfig:
     init_paper_s: bool = False
     # Simulation
     t_final: float = 5.0
-    dt: float = 1e-3
+    dt: float = 2.5e-4
     #: Rollouts per individual in the GA cost (SimParams.robust_samples): the nominal one plus
     #: perturbed initial conditions; the worst cost counts. 1 = the paper's single rollout.
     robust_samples: int = 1

@@ -16,7 +16,8 @@ Smoothing, so that gradients exist everywhere:
   ς = ``slip_smooth``: the stick -> slip switch of [GH10] made continuous.
 * sgn(ẋ) in sliding is tanh(ẋ / v_lim).
 * The anchor x_0 moves with the point while it slides (weight 1 - w) and is reset to the point
-  while out of contact (weight 1 - c, c = d / (d + 0.1 mm)); between these it is held.
+  while out of contact (weight 1 - c, c = 1 - exp(-d / 0.02 mm)); between these it is held.
+  (c reaches 1 to machine precision at stance depths of ~1 mm, so a sticking foot does not creep.)
 
 All functions are pure and vectorised over the 4 contact points.
 """
@@ -59,8 +60,8 @@ def contact_forces(pos, vel, anchor, body_weight, cp: ContactParams = ContactPar
 
 
 def update_anchor(pos, vel, anchor, w, dt, cp: ContactParams = ContactParams()):
-    """x_0 ← c (x_0 + (1 - w) ẋ dt) + (1 - c) x, with c = d / (d + 0.1 mm) the contact weight."""
+    """x_0 ← c (x_0 + (1 - w) ẋ dt) + (1 - c) x, with c = 1 - exp(-d / 0.02 mm) the contact weight."""
     d = penetration(pos[:, 1], cp)
-    c = d / (d + 1e-4)
+    c = -jnp.expm1(-d / 2e-5)
     held = anchor + (1.0 - w) * vel[:, 0] * dt
     return c * held + (1.0 - c) * pos[:, 0]

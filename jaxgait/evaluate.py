@@ -125,7 +125,7 @@ def _default_cp():
 # --------------------------------------------------------------------------------------------
 
 def read_result(out_dir) -> tuple[dict, np.ndarray, TrainConfig]:
-    """(result dict, best_s (9,), config) of a run directory; ValueError (one line) if unusable."""
+    """(result dict, best genome (9 + tuned,), config) of a run directory; ValueError (one line)."""
     d = Path(out_dir)
     if not d.is_dir():
         raise ValueError(f"{d}: no such directory")
@@ -136,11 +136,12 @@ def read_result(out_dir) -> tuple[dict, np.ndarray, TrainConfig]:
         s = np.asarray(result["best_s"], dtype=np.float64)
     except (TypeError, ValueError):
         raise ValueError(f"{d / 'result.json'}: best_s is not a list of numbers") from None
-    if s.shape != (N_S,) or not np.all(np.isfinite(s)):
-        raise ValueError(f"{d / 'result.json'}: best_s must be {N_S} finite numbers")
     if not isinstance(result["config"], dict):
         raise ValueError(f"{d / 'result.json'}: config must be an object")
     cfg = TrainConfig.from_dict(result["config"], source=f"{d / 'result.json'} config")
+    if s.shape != (cfg.genome_dim,) or not np.all(np.isfinite(s)):
+        raise ValueError(f"{d / 'result.json'}: best_s must be {cfg.genome_dim} finite numbers "
+                         f"(9 scales + {len(cfg.tuned)} tuned gains)")
     return result, s, cfg
 
 

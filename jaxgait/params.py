@@ -306,7 +306,9 @@ class CostParams:
 class SimParams:
     """Integration and safety settings of the rollout (see :mod:`jaxgait.simulation`)."""
 
-    dt: float = 1e-3
+    #: Time step (s). 0.25 ms from the dt-halving test in docs/simulation.md (1 ms: 10-25° joint
+    #: angle error over 0.2 s against 0.125 ms; 0.25 ms: 0.7-3°).
+    dt: float = 2.5e-4
     t_final: float = 5.0
     #: "implicit" (default): mjx.forward, then Euler linearly implicit in the velocity-dependent
     #: contact and joint-limit forces; "mjx_euler": plain mjx.step (explicit in those forces;

@@ -135,21 +135,34 @@ def ce_step(l_ce, l_mtc, a, dt, mp: MuscleParams):
 
 
 def equilibrium_l_ce(l_mtc, a, mp: MuscleParams, iters: int = 50):
-    """Isometric equilibrium F_SE(l_MTC - l_CE) = a F_max f_l(l_CE) by bisection, elementwise."""
+    """Isometric equilibrium h(l_CE) = F_SE(l_MTC - l_CE) - a F_max f_l(l_CE) = 0, elementwise.
+
+    The root is found by bisection (robust, no derivative); its derivative with respect to
+    l_MTC and a comes from the implicit function theorem, dl = -(∂h/∂l)⁻¹ (∂h/∂l_MTC dl_MTC +
+    ∂h/∂a da), through one Newton step whose value is zero at the root.
+    """
     l_opt = jnp.asarray(mp.l_opt, dtype=l_mtc.dtype)
     l_slack = jnp.asarray(mp.l_slack, dtype=l_mtc.dtype)
     f_max = jnp.asarray(mp.f_max, dtype=l_mtc.dtype)
-    lo = jnp.full_like(l_mtc, 0.05) * l_opt
-    hi = jnp.maximum(l_mtc - l_slack, lo)
-    def h(l):
+
+    def h(l, l_mtc, a):
         return muscles.tendon_force(l_mtc - l, mp) - a * f_max * muscles.force_length(l, mp)
+
+    lm0, a0 = jax.lax.stop_gradient(l_mtc), jax.lax.stop_gradient(a)
+    lo = jnp.full_like(lm0, 0.05) * l_opt
+    hi = jnp.maximum(lm0 - l_slack, lo)
+
     def body_(_, lohi):
         lo, hi = lohi
         mid = 0.5 * (lo + hi)
-        pos = h(mid) > 0  # tendon force too high: CE must be longer
+        pos = h(mid, lm0, a0) > 0  # tendon force too high: CE must be longer
         return jnp.where(pos, mid, lo), jnp.where(pos, hi, mid)
+
     lo, hi = jax.lax.fori_loop(0, iters, body_, (lo, hi))
-    return 0.5 * (lo + hi)
+    root = 0.5 * (lo + hi)
+    dh = jax.lax.stop_gradient(jax.jvp(lambda x: h(x, lm0, a0), (root,), (jnp.ones_like(root),))[1])
+    dh = jnp.where(jnp.abs(dh) > 1e-9, dh, 1.0)
+    return root - (h(root, l_mtc, a) - jax.lax.stop_gradient(h(root, lm0, a0))) / dh
 
 
 def _joint_out_of_range(st: Statics, qpos):
@@ -165,7 +178,7 @@ def _phase(st: Statics, state: SimState):
 
 
 def step(st: Statics, mx, data, genome, profile, ref, state: SimState):
-    """One step of one individual; returns (new state, grf (4, 2)).
+    """One step of one individual; returns (new state, grf (4, 2)) (the MJX data is not carried).
 
     genome: (9 + len(ctrl.tuned),) the scales s followed by the tuned controller gains.
     """
