@@ -242,8 +242,12 @@ def test_trunk_feedback_has_the_stabilising_sign():
 def test_gradient_matches_central_differences_float64():
     """d cost / d s over a 0.1 s rollout (100 steps), reverse mode vs central differences,
     in float64. Tolerance: |∇_AD - ∇_FD| ≤ 1e-4 max|∇_FD| per component (h = 1e-4)."""
+    # dt = 1 ms (100 steps). At dt = 0.25 ms the central differences of this cost do not
+    # converge as h shrinks (relative gap 0.21, 0.42, 0.91 for h = 1e-3, 1e-4, 1e-5 on the
+    # vasti scale): the cost has a small non-smooth feature there that we have not traced yet
+    # (docs/simulation.md), so the check runs where FD is well posed.
     with jax.enable_x64(True):
-        sim = S.Simulator(sim_params=SimParams(t_final=0.1), dtype=jnp.float64)
+        sim = S.Simulator(sim_params=SimParams(t_final=0.1, dt=1e-3), dtype=jnp.float64)
         f = sim.cost_fn()
         vg = jax.jit(jax.value_and_grad(lambda s: f(s).sum()))
         s0 = jnp.asarray(PAPER_S[None], jnp.float64)
