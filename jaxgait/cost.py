@@ -6,7 +6,9 @@
 
 with l_dist = v_data t_f. y_o^u and y_o^d are taken relative to the initial trunk COM height.
 The barrier is a time average ([not in paper]: the paper does not say whether it is taken at t_f;
-averaging penalises a dip at any time). The exponents are clipped at ``exp_clip`` so that the
+averaging penalises a dip at any time). After a fall the rest of the horizon counts at the trunk
+height of a fallen body (at most the fall threshold), so every way of falling costs the same per
+second lost (:func:`jaxgait.simulation._summarize`). The exponents are clipped at ``exp_clip`` so that the
 cost of a fallen or diverged individual is large and finite, never inf or NaN; non-finite
 inputs are replaced by the worst value.
 """

@@ -337,8 +337,12 @@ def _summarize(st: Statics, state: SimState, trajectory) -> Summary:
     com = body.trunk_com(st.geom, state.qpos, st.hip_height)
     t_end = jnp.minimum(state.fall_time, st.sp.t_final)
     t_run = jnp.maximum(state.t, st.dt)
-    # the barrier of the frozen (fallen) posture counts for the rest of the horizon
-    bar_tail = barrier(com[1], state.y_init, st.costp) * (st.sp.t_final - state.t)
+    # After a fall the barrier counts for the rest of the horizon at the trunk height of a body
+    # on the ground (at most the fall threshold), whatever criterion stopped the run (low trunk,
+    # pitch, joint range): otherwise a run that ends early by pitch or joint range with the trunk
+    # still high would look better than one that keeps walking and dips.
+    y_tail = jnp.minimum(com[1], st.sp.fall_height_frac * state.y_init)
+    bar_tail = barrier(y_tail, state.y_init, st.costp) * (st.sp.t_final - state.t)
     return Summary(
         x_final=com[0], y_min=state.y_min, y_max=state.y_max, y_init=state.y_init,
         x_init=state.x_init,
