@@ -8,8 +8,7 @@ figure is saved to a temporary file in the target's directory, then moved over t
 """
 from __future__ import annotations
 
-import os
-import tempfile
+import io
 from pathlib import Path
 
 import numpy as np
@@ -34,29 +33,14 @@ def _new_figure(figsize, dpi=120) -> Figure:
 
 
 def save_figure(fig: Figure, path) -> Path:
-    """Save ``fig`` as PNG to ``path`` atomically (temp file in the same dir, then os.replace)."""
+    """Save ``fig`` as PNG to ``path`` atomically (:func:`jaxgait.io.atomic_write_bytes`)."""
+    from .io import atomic_write_bytes
+
     path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    directory.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.png", dir=directory)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format="png")
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    return path
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+    (path.parent if str(path.parent) else Path(".")).mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return atomic_write_bytes(path, buf.getvalue())
 
 
 def _pct_axis(T: int, pct) -> np.ndarray:
