@@ -11,7 +11,6 @@ Only the project's own data/ and files written into tmp_path are read.
 from __future__ import annotations
 
 import json
-import os
 
 import jax
 import jax.numpy as jnp
@@ -52,14 +51,7 @@ def problems(gait, est):
     return A, tau, upper, x
 
 
-def snapshot(root):
-    out = {}
-    for dirpath, dirnames, filenames in os.walk(root):
-        for name in dirnames + filenames:
-            p = os.path.join(dirpath, name)
-            st = os.stat(p)
-            out[os.path.relpath(p, root)] = (st.st_size if name in filenames else -1, st.st_mtime_ns)
-    return out
+from _util import snapshot  # noqa: E402
 
 
 # --------------------------------------------------------------------------------------------

@@ -9,7 +9,6 @@ mtimes are compared before and after). The end-to-end tests (a tiny train: popul
 from __future__ import annotations
 
 import json
-import os
 
 import numpy as np
 import pytest
@@ -22,15 +21,7 @@ from jaxgait import train as jtrain
 
 
 
-def snapshot(root):
-    """{relative path: (size, mtime_ns)} of everything under root (dirs included)."""
-    out = {}
-    for dirpath, dirnames, filenames in os.walk(root):
-        for name in dirnames + filenames:
-            p = os.path.join(dirpath, name)
-            st = os.stat(p)
-            out[os.path.relpath(p, root)] = (st.st_size if name in filenames else -1, st.st_mtime_ns)
-    return out
+from _util import snapshot  # noqa: E402
 
 
 def run_bad(capsys, tmp_path, argv, main=jtrain.main):
