@@ -22,6 +22,8 @@ Presets (numbers easy to change; see docs):
 * ``quick``:   CPU-friendly, chosen so that a run with no flags ends in <= 10 min on 2 cores.
 * ``paper``:   the full GPU run: population 4096, 30 generations ([KJ] §3), t_f = 10 s.
 * ``default``: what runs with no flags (currently the same numbers as ``quick``).
+* ``walk``:    the walking extension (reserve actuators + SIMBICON balance, docs/results.md) on
+  the CPU in <= 10 min; ``walk-gpu`` the same on a GPU with population 1024 and t_f = 10 s.
 """
 from __future__ import annotations
 
@@ -155,6 +157,24 @@ PRESETS: dict[str, dict[str, Any]] = {
               "tournament": 4},
 }
 PRESETS["default"] = dict(PRESETS["quick"])
+
+#: The walking extension (docs/results.md §2): the paper's muscles plus reserve actuators under a
+#: SIMBICON balance law (ControllerParams.reserve), one contact-driven gait clock, the worst
+#: cost over 3 initial conditions, and a genome of 9 scales s ∈ [0, 2]⁹, θ_des and 8 reserve
+#: gains (bounds: SIMBICON's k_p = 300 N·m/rad, k_d = 30 N·m·s/rad within their ranges).
+WALK_TUNED = ("theta_des", "reserve_kp", "reserve_kd", "reserve_ankle", "reserve_torso_kp",
+              "reserve_torso_kd", "reserve_cd", "reserve_cv", "reserve_ff")
+WALK = {
+    "robust_samples": 3,
+    "lo": [0.0] * N_S + [0.0, 100.0, 5.0, 0.1, 100.0, 5.0, 0.0, 0.0, 0.0],
+    "hi": [2.0] * N_S + [0.2, 1500.0, 100.0, 1.5, 1500.0, 100.0, 1.5, 0.6, 1.0],
+    "controller": {"reserve": True, "phase_sync": True, "tuned": list(WALK_TUNED)},
+}
+# CPU, <= 10 min on 2 cores (measured 5 min 38 s for the GA, docs/benchmarks.md).
+PRESETS["walk"] = {"population": 64, "generations": 12, "t_final": 4.0, **WALK}
+# GPU: the paper's 30 generations and t_f = 10 s; population 1024 (× 3 rollouts each).
+PRESETS["walk-gpu"] = {"population": 1024, "generations": 30, "t_final": 10.0, "elite": 16,
+                       "tournament": 4, **WALK}
 DEFAULT_PRESET = "default"
 
 _FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
@@ -363,7 +383,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         cfg.muscle_params()
     except TypeError as e:
         raise ConfigError(f"bad cost/controller parameters: {e}") from None
-    for name in ("lam1", "lam2", "lam_fall"):
+    for name in ("lam1", "lam2", "lam_fall", "lam_reserve"):
         if not getattr(cp, name) >= 0:
             raise ConfigError(f"cost.{name} must be >= 0, got {getattr(cp, name)}")
     if not cp.alpha > 0:

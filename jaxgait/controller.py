@@ -12,7 +12,9 @@ and the hip extensors with -e, each part clipped at zero (a muscle can only pull
 leans forward (e < 0) recruits gluteus, whose hip-extension moment rotates the trunk back over
 the stance leg; a trunk that leans back recruits iliopsoas. Both legs receive it in the
 paper-faithful configuration; ``stance_weighted`` (an extension) scales each leg's share by its
-vertical ground load, like the stance-leg hip feedback of [GH10].
+vertical ground load, like the stance-leg hip feedback of [GH10]. :func:`reserve_torques` is the
+reserve-actuator extension (ideal joint torques under a SIMBICON balance law, docs/results.md
+§2.1), applied by the simulation beside the muscles.
 """
 from __future__ import annotations
 
@@ -36,7 +38,9 @@ def sample_profile(profile: jnp.ndarray, phase: jnp.ndarray) -> jnp.ndarray:
 
 #: The continuous controller gains (traced values, so a GA can tune them per individual).
 GAIN_NAMES = ("kp", "bp", "theta_des", "track_kp", "track_kd", "track_cv", "track_cd", "swing_comp",
-              "swing_knee", "swing_ankle", "swing_pf_cut")
+              "swing_knee", "swing_ankle", "swing_pf_cut", "reserve_kp", "reserve_kd",
+              "reserve_ankle", "reserve_torso_kp", "reserve_torso_kd", "reserve_cd", "reserve_cv",
+              "reserve_ff", "reserve_max")
 
 
 def gains_from(cp: ControllerParams, genome_tail=None, tuned: tuple[str, ...] = ()) -> dict:
@@ -138,7 +142,7 @@ def excitation(s, profile, phase, pitch, pitch_rate, load_share, g: dict,
         w_sw = 1.0 - load_share
         ref = ref.at[:, 1].add(g["swing_knee"] * w_sw).at[:, 2].add(g["swing_ankle"] * w_sw)
         hip_w = (1.0 - load_share) if cp.stance_weighted else jnp.ones_like(phase)
-        ut, e_hip = tracking_excitation(theta, theta_dot, ref[:, :3], ref[:, 3:], hip_w, g, cp,
+        ut, e_hip = tracking_excitation(theta, theta_dot, ref[:, :3], ref[:, 3:6], hip_w, g, cp,
                                         pitch, pitch_rate, speed_error, d_stance, return_hip=True)
         u = u + ut
         if cp.swing_comp_on:
@@ -147,3 +151,34 @@ def excitation(s, profile, phase, pitch, pitch_rate, load_share, g: dict,
     cut = 1.0 - jnp.clip(g["swing_pf_cut"], 0.0, 1.0) * (1.0 - load_share)
     u = u.at[:, 5].multiply(cut).at[:, 8].multiply(cut)
     return jnp.clip(u, 0.0, 1.0)
+
+
+def reserve_torques(theta, theta_dot, ref, pitch, pitch_rate, load_share, g: dict,
+                    speed_error=0.0, d_stance=0.0):
+    """(2, 3) joint torques (N·m) of the reserve-actuator extension (ControllerParams.reserve).
+
+    theta, theta_dot: (2, 3) joint angles / rates; ref: (2, 9) the data at each leg's phase
+    (angles, rates, moments in N·m). Per leg i with load share σ_i and swing weight 1 - σ_i:
+
+        τ_knee,ankle = f_ff M_data + k_r (θ_data - θ) + d_r (θ̇_data - θ̇)   (ankle × reserve_ankle)
+        τ_sw,i  = f_ff M_hip + k_r (ψ_ref - ψ) + d_r (ψ̇_data - ψ̇),  ψ = θ_hip - θ_pitch,
+                  ψ_ref = θ_hip,data - θ_des + c_d d + c_v (ẋ - v_data)
+        τ_hip,i = (1 - σ_i) τ_sw,i + σ_i (τ_torso - Σ_k (1 - σ_k) τ_sw,k),
+        τ_torso = k_t (θ_des - θ_pitch) - d_t θ̇_pitch
+
+    (a hip-flexion torque pitches the trunk forward, so the stance hip supplies the trunk
+    torque less the swing hip's reaction, SIMBICON), each clipped to ±reserve_max.
+    """
+    kp, kd, f_ff = g["reserve_kp"], g["reserve_kd"], g["reserve_ff"]
+    ang, vel, mom = ref[:, :3], ref[:, 3:6], ref[:, 6:9]
+    psi = theta[:, 0] - pitch
+    psi_dot = theta_dot[:, 0] - pitch_rate
+    psi_ref = ang[:, 0] - g["theta_des"] + g["reserve_cd"] * d_stance + g["reserve_cv"] * speed_error
+    tau_sw = f_ff * mom[:, 0] + kp * (psi_ref - psi) + kd * (vel[:, 0] - psi_dot)
+    w_sw = 1.0 - load_share
+    tau_torso = g["reserve_torso_kp"] * (g["theta_des"] - pitch) - g["reserve_torso_kd"] * pitch_rate
+    tau_hip = w_sw * tau_sw + load_share * (tau_torso - jnp.sum(w_sw * tau_sw))
+    tau_kn = f_ff * mom[:, 1:] + kp * (ang[:, 1:] - theta[:, 1:]) + kd * (vel[:, 1:] - theta_dot[:, 1:])
+    tau_kn = tau_kn.at[:, 1].multiply(g["reserve_ankle"])
+    tau = jnp.concatenate([tau_hip[:, None], tau_kn], axis=1)
+    return jnp.clip(tau, -g["reserve_max"], g["reserve_max"])

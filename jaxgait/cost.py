@@ -3,6 +3,7 @@
     C = λ1 (x_c,trunk(t_f) - l_dist)²
       + λ2 mean_t[exp(α(y_c,trunk - y_o^u)) + exp(-α(y_c,trunk - y_o^d))]
       + λ_fall (1 - t_fall / t_f)
+      + λ_r τ_res,RMS²          (reserve actuators, an extension; λ_r = 0 by default)
 
 with l_dist = v_data t_f. y_o^u and y_o^d are taken relative to the initial trunk COM height.
 The barrier is a time average ([not in paper]: the paper does not say whether it is taken at t_f;
@@ -36,6 +37,6 @@ def cost(summary: Summary, l_dist, cp: CostParams = CostParams()):
     dist = cp.lam1 * (summary.x_final - l_dist) ** 2
     bar = cp.lam2 * summary.barrier_mean
     fall = cp.lam_fall * (1.0 - summary.fall_time / t_f)
-    c = dist + bar + fall
+    c = dist + bar + fall + cp.lam_reserve * summary.reserve_rms ** 2
     bad = ~jnp.isfinite(c) | summary.diverged
     return jnp.where(bad, WORST_COST, jnp.minimum(c, WORST_COST))

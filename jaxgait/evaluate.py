@@ -9,7 +9,9 @@ Reads ``OUT_DIR/result.json`` (``best_s`` and ``config``), simulates the best s 
 * ``fall_time_s``         time of the fall (s), null when it did not fall;
 * ``trunk_height_min_m``, ``trunk_height_max_m``  extremes of the trunk COM height (m);
 * ``cost``                the GA cost C of the run (:mod:`jaxgait.cost`);
-* ``t_final_s``           the simulated horizon (s).
+* ``t_final_s``           the simulated horizon (s);
+* ``reserve_rms_nm``, ``muscle_rms_nm``  RMS (over time and the 6 leg joints) of the reserve
+  actuators' torques (0 unless ControllerParams.reserve) and of the muscles' torques (N·m).
 
 A missing or corrupt OUT_DIR gives a one-line error on stderr and exit code 2.
 This module also holds the helpers shared with :mod:`jaxgait.train`: :func:`load_gait_data`,
@@ -31,7 +33,8 @@ from .io import read_json
 PROG = "jaxgait.evaluate"
 
 METRIC_KEYS = ("distance_m", "mean_speed_mps", "heel_strikes", "fall_time_s",
-               "trunk_height_min_m", "trunk_height_max_m", "cost", "t_final_s")
+               "trunk_height_min_m", "trunk_height_max_m", "cost", "t_final_s",
+               "reserve_rms_nm", "muscle_rms_nm")
 
 
 class DataError(ValueError):
@@ -112,6 +115,8 @@ def metrics_from_summary(summary, sim, index: int = 0) -> dict:
         "trunk_height_max_m": f(_item(summary.y_max, index)),
         "cost": f(_item(summary_costs, index)),
         "t_final_s": f(t_f),
+        "reserve_rms_nm": f(_item(summary.reserve_rms, index)),
+        "muscle_rms_nm": f(_item(summary.muscle_rms, index)),
     }
 
 

@@ -275,6 +275,29 @@ class ControllerParams:
     #: 1 - swing_pf_cut (1 - load share): plantarflexors silent in swing, as in [GH10] (SOL and
     #: GAS are driven by stance force feedback only), so the weak TA can lift the toe.
     swing_pf_cut: float = 0.0
+    #: Extension (off in the paper-faithful configuration): ideal joint-torque "reserve"
+    #: actuators beside the muscles, as the reserves of OpenSim's computed muscle control
+    #: (Thelen & Anderson 2006, J Biomech 39:1107) driven by a SIMBICON balance law (Yin, Loken
+    #: & van de Panne 2007, ACM TOG 26(3)):
+    #:   knee, ankle:  τ_j = f_ff M_data,j(φ) + k_r (θ_data,j(φ) - θ_j) + d_r (θ̇_data,j - θ̇_j),
+    #:   swing hip:    the same on the thigh's angle to the vertical ψ = θ_hip - θ_pitch, target
+    #:                 ψ_data + c_d d + c_v (ẋ - v_data),
+    #:   stance hip:   τ_torso - τ_swing hip, τ_torso = k_t (θ_des - θ_pitch) - d_t θ̇_pitch,
+    #: blended by the legs' load shares, each clipped to ±reserve_max N·m. M_data is the data's
+    #: joint moment (f_ff = reserve_ff, 0 = feedback only). Gains: SIMBICON's order for a
+    #: human-sized biped (k_p = 300 N·m/rad, k_d = 30 N·m·s/rad). Their use is reported
+    #: (metrics ``reserve_rms_nm``) and may be penalised in the cost (CostParams.lam_reserve),
+    #: as CMC penalises reserves.
+    reserve: bool = False
+    reserve_kp: float = 300.0
+    reserve_kd: float = 30.0
+    reserve_ankle: float = 1.0
+    reserve_torso_kp: float = 300.0
+    reserve_torso_kd: float = 30.0
+    reserve_cd: float = 0.0
+    reserve_cv: float = 0.2
+    reserve_ff: float = 0.0
+    reserve_max: float = 300.0
     #: Names of gains (from controller.GAIN_NAMES) that the genome carries after the 9 scales,
     #: so that the GA tunes them too (empty = the paper: only s is tuned).
     tuned: tuple[str, ...] = ()
@@ -299,6 +322,9 @@ class CostParams:
     y_up: float = 0.10
     y_down: float = -0.12
     lam_fall: float = 100.0
+    #: [not in paper] weight of the reserve actuators' mean square torque, + λ_r τ_res,RMS²
+    #: (N·m)⁻² (ControllerParams.reserve; 0 = reserves free, as when only walking is asked).
+    lam_reserve: float = 0.0
     exp_clip: float = 30.0
 
 

@@ -10,7 +10,8 @@ One step of length dt (a pure function ``(model, state) -> state``):
 1. contact points (x, y), their velocities J q̇ and the GRF (:mod:`jaxgait.contact`);
 2. per leg: l_MTC(θ), M(θ) = -∂l_MTC/∂θ, F_SE(l_MTC - l_CE), τ = Mᵀ F_SE;
 3. the controller's excitation u_d (:mod:`jaxgait.controller`);
-4. qfrc_applied = Jᵀ F_GRF + τ_muscle + τ_limits, then ``mjx.step`` (semi-implicit Euler);
+4. qfrc_applied = Jᵀ F_GRF + τ_muscle + τ_limits (+ τ_reserve, the reserve-actuator extension),
+   then the linearly implicit Euler step (or ``mjx.step``, ``SimParams.integrator``);
 5. activation: exact exponential step of ȧ = (u - (β + (1 - β)u) a)/τ_act, a ∈ [δ, 1];
 6. CE length: linearly implicit Euler on l̇_CE = g(l_CE) = f_v⁻¹(F_SE / (max(a f_l, ε_a) F_max)),
    l_CE ← l_CE + dt g / (1 - dt ∂g/∂l_CE); the guard ε_a handles a f_l → 0, and the implicit
@@ -72,6 +73,7 @@ class SimState:
     y_min: jax.Array
     y_max: jax.Array
     barrier_sum: jax.Array
+    tau_sq: jax.Array      # (2,)  ∫ Σ_joints τ² dt of the reserve actuators and of the muscles (N²m²s)
     alive: jax.Array       # bool
     fallen: jax.Array      # bool
     diverged: jax.Array    # bool
@@ -199,14 +201,29 @@ def step(st: Statics, mx, data, genome, profile, ref, state: SimState):
     u = controller.excitation(genome[:9], profile, _phase(st, state), qpos[2], qvel[2], share, g,
                               st.ctrl, thetas, thetadots, ref, qvel[0] - st.speed, d_stance)
 
+    ref_now = controller.sample_profile(ref, _phase(st, state)) if st.ctrl.reserve else None
+
+    def reserve(qv):
+        """(2, 3) reserve torques (ControllerParams.reserve), a function of q̇ for the implicit step."""
+        th_d = jnp.stack([qv[jnp.array(d)] for d in body.LEG_DOFS])
+        return controller.reserve_torques(thetas, th_d, ref_now, qpos[2], qv[2], share, g,
+                                          qv[0] - st.speed, d_stance)
+
     def applied(qv):
-        """Velocity-dependent generalized forces: ground contact and joint-limit damping."""
-        g, w_ = contact.contact_forces(pos, jnp.einsum("pcq,q->pc", J, qv), state.anchor,
-                                       st.body_weight, st.cp)
-        return jnp.einsum("pcq,pc->q", J, g) + body.joint_limit_torques(qpos, qv, st.jl)
+        """Velocity-dependent generalized forces: ground contact, joint-limit damping and the
+        reserve actuators (when on)."""
+        g_, w_ = contact.contact_forces(pos, jnp.einsum("pcq,q->pc", J, qv), state.anchor,
+                                        st.body_weight, st.cp)
+        q = jnp.einsum("pcq,pc->q", J, g_) + body.joint_limit_torques(qpos, qv, st.jl)
+        if st.ctrl.reserve:
+            r = reserve(qv)
+            q = q.at[3:6].add(r[0]).at[6:9].add(r[1])
+        return q
 
     q_ext = applied(qvel)
     q_mus = jnp.zeros(9, qpos.dtype).at[3:6].set(tau_legs[0]).at[6:9].set(tau_legs[1])
+    tau_res_sq = jnp.sum(reserve(qvel) ** 2) if st.ctrl.reserve else jnp.zeros((), qpos.dtype)
+    tau_sq = state.tau_sq + st.dt * jnp.stack([tau_res_sq, jnp.sum(tau_legs ** 2)])
     data = data.replace(qpos=qpos, qvel=qvel, qfrc_applied=q_ext + q_mus)
     if st.sp.integrator == "mjx_euler":
         data = _mjx_step(mx, data)
@@ -252,6 +269,7 @@ def step(st: Statics, mx, data, genome, profile, ref, state: SimState):
         phase0=phase0, foot_on=on, t_off=t_off, heel_strikes=state.heel_strikes + strike.astype(jnp.int32),
         y_min=jnp.minimum(state.y_min, com[1]), y_max=jnp.maximum(state.y_max, com[1]),
         barrier_sum=state.barrier_sum + barrier(com[1], state.y_init, st.costp) * st.dt,
+        tau_sq=tau_sq,
     )
     # Safety: divergence (non-finite) keeps the old state; a fall keeps the new one. Either way
     # the individual is frozen from here on.
@@ -273,22 +291,28 @@ def step(st: Statics, mx, data, genome, profile, ref, state: SimState):
     return out, grf
 
 
-def _mjx_step(mx, data):
-    from mujoco import mjx
+def import_mjx():
+    """``mujoco.mjx``, imported with its import-time messages ("Failed to import warp", printed
+    on stdout by mujoco-mjx without the optional warp backend) sent to stderr, so that stdout
+    stays clean for the CLI's JSON."""
+    import contextlib
+    import sys
 
-    return mjx.step(mx, data)
+    with contextlib.redirect_stdout(sys.stderr):
+        from mujoco import mjx
+    return mjx
+
+
+def _mjx_step(mx, data):
+    return import_mjx().step(mx, data)
 
 
 def _mjx_forward(mx, data):
-    from mujoco import mjx
-
-    return mjx.forward(mx, data)
+    return import_mjx().forward(mx, data)
 
 
 def _mjx_full_m(mx, data):
-    from mujoco import mjx
-
-    return mjx.full_m(mx, data)
+    return import_mjx().full_m(mx, data)
 
 
 # ------------------------------------------------------------------------------------------
@@ -324,6 +348,7 @@ def initial_state(st: Statics, genome, profile, ref, q0_legs, qd0_legs, speed, d
         qpos=qpos, qvel=qvel, act=a0, l_ce=l_ce, anchor=pts[:, 0], t=zero, phase0=phase0,
         foot_on=jnp.array([True, True]), t_off=jnp.zeros(2, dtype), heel_strikes=jnp.zeros(2, jnp.int32),
         y_init=com[1], x_init=com[0], y_min=com[1], y_max=com[1], barrier_sum=zero,
+        tau_sq=jnp.zeros(2, dtype),
         alive=jnp.array(True), fallen=jnp.array(False), diverged=jnp.array(False),
         fall_time=jnp.asarray(st.sp.t_final, dtype),
     )
@@ -349,6 +374,8 @@ def _summarize(st: Statics, state: SimState, trajectory) -> Summary:
         barrier_mean=(state.barrier_sum + jnp.maximum(bar_tail, 0.0)) / st.sp.t_final,
         fall_time=t_end, fallen=state.fallen | state.diverged, diverged=state.diverged,
         heel_strikes=state.heel_strikes,
+        reserve_rms=jnp.sqrt(state.tau_sq[0] / (6.0 * t_run)),
+        muscle_rms=jnp.sqrt(state.tau_sq[1] / (6.0 * t_run)),
         mean_speed=(com[0] - state.x_init) / jnp.minimum(t_run, t_end),
         t_final=jnp.asarray(st.sp.t_final, com.dtype), trajectory=trajectory,
     )
@@ -402,9 +429,9 @@ class Simulator:
                  contact_params: ContactParams = ContactParams(),
                  joint_limits: JointLimitParams = JointLimitParams(),
                  dtype=jnp.float32):
-        from mujoco import mjx
-
         from .gaitdata import load_gait
+
+        mjx = import_mjx()
 
         if not (sim_params.t_final > 0):
             raise ValueError(f"t_final must be > 0, got {sim_params.t_final}")
@@ -433,7 +460,9 @@ class Simulator:
         T = legs.angles.shape[1]
         half = (T - 1) // 2
         self._profile = jnp.asarray(self.feedforward, dtype)
-        self._ref = jnp.asarray(np.concatenate([legs.angles[0], legs.velocities[0]], axis=1), dtype)
+        #: (T, 9) the right leg's data: angles, velocities (rad, rad/s), moments (N·m).
+        self._ref = jnp.asarray(np.concatenate([legs.angles[0], legs.velocities[0], legs.torques[0]],
+                                               axis=1), dtype)
         self._q0 = jnp.asarray(np.stack([legs.angles[0, 0], legs.angles[0, half]]), dtype)
         self._qd0 = jnp.asarray(np.stack([legs.velocities[0, 0], legs.velocities[0, half]]), dtype)
         bad = [k for k in controller.tuned if k not in _controller.GAIN_NAMES]

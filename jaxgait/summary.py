@@ -24,6 +24,8 @@ class Summary:
       fallen:       ()   bool, trunk too low or a joint far out of range.
       diverged:     ()   bool, a non-finite state appeared (the individual was frozen).
       heel_strikes: (2,) int, heel strikes of the right and left foot.
+      reserve_rms:  ()   RMS over time and the 6 leg joints of the reserve torques (N·m; 0 when off).
+      muscle_rms:   ()   the same of the muscle torques Mᵀ F_SE (N·m).
       mean_speed:   ()   mean forward speed of the trunk COM up to t_f or the fall (m/s).
       t_final:      ()   simulated horizon t_f (s).
       trajectory:   dict of decimated arrays (time, qpos, act, grf, ...) or None.
@@ -39,6 +41,8 @@ class Summary:
     fallen: jax.Array
     diverged: jax.Array
     heel_strikes: jax.Array
+    reserve_rms: jax.Array
+    muscle_rms: jax.Array
     mean_speed: jax.Array
     t_final: jax.Array
     trajectory: dict | None = field(default=None)
