@@ -19,11 +19,14 @@ A config file holds any :class:`TrainConfig` field at top level, plus optional t
 
 Presets (numbers easy to change; see docs):
 
-* ``quick``:   CPU-friendly, chosen so that a run with no flags ends in <= 10 min on 2 cores.
-* ``paper``:   the full GPU run: population 4096, 30 generations ([KJ] §3), t_f = 10 s.
-* ``default``: what runs with no flags (currently the same numbers as ``quick``).
-* ``walk``:    the walking extension (reserve actuators + SIMBICON balance, docs/results.md) on
-  the CPU in <= 10 min; ``walk-gpu`` the same on a GPU with population 1024 and t_f = 10 s.
+* ``default``: what runs with no flags: the same as ``walk``, because a run with no flags must
+  give a body that walks, and the paper-faithful controller does not (docs/results.md §1).
+* ``walk``:    the walking extension (reserve actuators + SIMBICON balance, docs/results.md
+  §2.1) on the CPU in <= 10 min on 2 cores; ``walk-gpu`` the same on a GPU with population
+  1024, 30 generations and t_f = 10 s.
+* ``quick``:   the paper-faithful controller (no extension), sized for a 2-core CPU.
+* ``paper``:   the paper-faithful full GPU run: population 4096, 30 generations ([KJ] §3),
+  t_f = 10 s.
 """
 from __future__ import annotations
 
@@ -139,8 +142,11 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict, *, source: str = "config") -> "TrainConfig":
-        """A validated config from a full or partial dict (missing fields take the defaults)."""
-        return build_config(overrides=d, source=source, preset=d.get("preset", "default"))
+        """A validated config from a saved dict (:meth:`to_dict`, as in result.json and the
+        checkpoint). Missing fields take the dataclass defaults, never a preset's values: a
+        saved run re-simulates the same whatever the presets are now."""
+        return build_config(overrides=d, source=source, preset=d.get("preset", DEFAULT_PRESET),
+                            layer_preset=False)
 
 
 # --------------------------------------------------------------------------------------------
@@ -148,15 +154,13 @@ class TrainConfig:
 # --------------------------------------------------------------------------------------------
 
 PRESETS: dict[str, dict[str, Any]] = {
-    # CPU, <= 10 min on 2 cores with no flags. Measured (2 shared cores, dt 1 ms): about
-    # 120 simulated s per wall s, so 64 x 5 s x 20 generations = 6400 simulated s ~ 1-2 min of
-    # GA plus ~1 min of compilation. Room to grow; the lead tunes this after timing.
+    # The paper-faithful controller on a 2-core CPU: 64 x 5 s x 20 generations, about 4 min
+    # (docs/benchmarks.md).
     "quick": {"population": 64, "generations": 20, "t_final": 5.0},
     # The full run of [KJ] §3 on one GPU: population 4096, 30 generations, t_f = 10 s.
     "paper": {"population": 4096, "generations": 30, "t_final": 10.0, "elite": 16,
               "tournament": 4},
 }
-PRESETS["default"] = dict(PRESETS["quick"])
 
 #: The walking extension (docs/results.md §2): the paper's muscles plus reserve actuators under a
 #: SIMBICON balance law (ControllerParams.reserve), one contact-driven gait clock, the worst
@@ -175,6 +179,8 @@ PRESETS["walk"] = {"population": 64, "generations": 12, "t_final": 4.0, **WALK}
 # GPU: the paper's 30 generations and t_f = 10 s; population 1024 (× 3 rollouts each).
 PRESETS["walk-gpu"] = {"population": 1024, "generations": 30, "t_final": 10.0, "elite": 16,
                        "tournament": 4, **WALK}
+# No flags: a body that walks (the issue's requirement), so the extension, on the CPU.
+PRESETS["default"] = dict(PRESETS["walk"])
 DEFAULT_PRESET = "default"
 
 _FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
@@ -218,14 +224,18 @@ def load_config_file(path) -> dict[str, Any]:
 
 
 def build_config(*, preset: str | None = None, file_values: dict | None = None,
-                 overrides: dict | None = None, source: str = "config file") -> TrainConfig:
-    """Preset < file values < overrides (explicit flags), checked and validated."""
+                 overrides: dict | None = None, source: str = "config file",
+                 layer_preset: bool = True) -> TrainConfig:
+    """Preset < file values < overrides (explicit flags), checked and validated.
+
+    ``layer_preset=False`` (a saved config) skips the preset's values and keeps its name as a
+    label only."""
     file_values = dict(file_values or {})
     overrides = dict(overrides or {})
     name = preset if preset is not None else file_values.get("preset", DEFAULT_PRESET)
-    if not isinstance(name, str) or name not in PRESETS:
+    if not isinstance(name, str) or (layer_preset and name not in PRESETS):
         raise ConfigError(f"unknown preset {name!r} (choose from {', '.join(sorted(PRESETS))})")
-    values: dict[str, Any] = {"preset": name, **PRESETS[name]}
+    values: dict[str, Any] = {"preset": name, **(PRESETS[name] if layer_preset else {})}
     for src, d in ((source, file_values), ("flags", overrides)):
         _check_keys(d, src)
         for k, v in d.items():

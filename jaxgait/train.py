@@ -56,7 +56,7 @@ _FLAG_FIELDS = {"population": "population", "generations": "generations", "seed"
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=f"python -m {PROG}", description=__doc__.splitlines()[0])
     p.add_argument("--preset", choices=sorted(PRESETS), default=None,
-                   help="parameter preset (default: 'default', the CPU run)")
+                   help="parameter preset (default: 'default' = 'walk', the walking extension on the CPU)")
     p.add_argument("--config", metavar="FILE", default=None, help="TOML or JSON config file")
     p.add_argument("--population", type=int, default=None)
     p.add_argument("--generations", type=int, default=None)
@@ -109,7 +109,8 @@ def prepare(args) -> tuple[TrainConfig, "jio.Checkpoint | None"]:
     changes = {k: v for k, v in flags.items() if k in RESUME_MUTABLE}
     changes["out"] = str(out)                        # where the checkpoint was found
     changes["progress"] = flags.get("progress", True)
-    cfg = build_config(preset=saved.preset, overrides={**saved.to_dict(), **changes})
+    cfg = build_config(preset=saved.preset, overrides={**saved.to_dict(), **changes},
+                       layer_preset=False)
     return cfg, ckpt
 
 

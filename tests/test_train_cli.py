@@ -57,8 +57,11 @@ def test_bad_flags(capsys, tmp_path, argv, needle):
 
 
 @pytest.mark.parametrize("name, text, needle", [
-    ("inverted.toml", "lo = 5.0\nhi = [8, 8, 8, 8, 4, 8, 8, 8, 8]\n", "inverted bounds"),
-    ("inverted.json", '{"lo": [1,1,1,1,1,1,1,1,9], "hi": 8}', "inverted bounds"),
+    ("inverted.toml", 'preset = "quick"\nlo = 5.0\nhi = [8, 8, 8, 8, 4, 8, 8, 8, 8]\n',
+     "inverted bounds"),
+    ("inverted.json", '{"preset": "quick", "lo": [1,1,1,1,1,1,1,1,9], "hi": 8}', "inverted bounds"),
+    ("inverted_default.toml", "lo = 3.0\nhi = 2.5\n", "inverted bounds"),
+    ("short_bounds.toml", "hi = [8, 8, 8, 8, 8, 8, 8, 8, 8]\n", "18 numbers"),
     ("unknown.toml", "population = 8\npopulaton = 9\n", "populaton"),
     ("unknown.json", '{"generations": 3, "colour": "red"}', "colour"),
     ("unknown_nested.toml", "[cost]\nlam9 = 1.0\n", "cost.lam9"),
@@ -161,15 +164,34 @@ def test_config_precedence(tmp_path):
     assert jconfig.TrainConfig.from_dict(cfg.to_dict()) == cfg   # round trip
 
 
+def test_saved_config_does_not_depend_on_presets():
+    # A run saved when "default" meant the paper's controller (9 genes, no reserves) must load
+    # as that run, not as today's default preset (the walking extension, 18 genes).
+    saved = jconfig.build_config(preset="quick").to_dict() | {"preset": "default"}
+    cfg = jconfig.TrainConfig.from_dict(saved)
+    assert cfg.to_dict() == saved
+    assert not cfg.controller_params().reserve and cfg.genome_dim == 9
+    assert cfg != jconfig.build_config(preset="default")
+
+
 def test_presets_valid_and_paper_numbers():
     for name in jconfig.PRESETS:
         jconfig.build_config(preset=name)
     p = jconfig.build_config(preset="paper")
     assert (p.population, p.generations, p.t_final) == (4096, 30, 10.0)
+    # No flags = the walking extension (the paper-faithful controller does not walk) ...
     d = jconfig.build_config()
-    assert d.preset == "default" and not d.phase_reset and not d.stance_weighted
-    assert d.lo == (0.5,) * 9 and d.hi == (8.0,) * 9
-    assert all(lo <= s <= hi for lo, s, hi in zip(d.lo, jconfig.PAPER_S, d.hi))
+    w = jconfig.build_config(preset="walk")
+    assert d.preset == "default" and d.controller_params().reserve
+    assert d.to_dict() | {"preset": "walk"} == w.to_dict()
+    assert len(d.lo) == len(d.hi) == 9 + len(jconfig.WALK_TUNED)
+    # ... and `quick` / `paper` are the paper's controller, with the paper's s inside the bounds.
+    for name in ("quick", "paper"):
+        q = jconfig.build_config(preset=name)
+        c = q.controller_params()
+        assert not (c.reserve or c.phase_sync or q.phase_reset or q.stance_weighted) and not c.tuned
+        assert q.lo == (0.5,) * 9 and q.hi == (8.0,) * 9
+        assert all(lo <= s <= hi for lo, s, hi in zip(q.lo, jconfig.PAPER_S, q.hi))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -222,7 +244,11 @@ def test_tiny_train_outputs(tiny_run):
     assert OUTPUT_FILES <= names, names
     assert not any(n.endswith(".tmp") for n in names)
     res = jio.read_json(tiny_run / "result.json")
-    assert len(res["best_s"]) == 9 and all(0.5 <= x <= 8.0 for x in res["best_s"])
+    # The default (walking) genome: 9 scales + the tuned controller gains, within the bounds.
+    cfg = jconfig.build_config()
+    assert len(res["best_s"]) == len(cfg.lo) == 9 + len(jconfig.WALK_TUNED)
+    assert all(lo <= x <= hi for lo, x, hi in zip(cfg.lo, res["best_s"], cfg.hi))
+    assert res["config"]["controller"]["reserve"] is True
     assert res["paper_s"] == list(jconfig.PAPER_S) and res["paper_cost"] is not None
     assert res["config"]["population"] == 4 and res["devices"] >= 1
     assert res["warnings"] == []         # every figure was written
