@@ -7,7 +7,8 @@ A config file holds any :class:`TrainConfig` field at top level, plus optional t
 ``[cost]`` (fields of :class:`jaxgait.params.CostParams`) and ``[controller]`` (fields of
 :class:`jaxgait.params.ControllerParams`, except the two extension flags, which are top-level
 ``phase_reset`` and ``stance_weighted``). Unknown keys are an error naming the key. ``lo`` and
-``hi`` are a number (every element) or a list of 9 numbers. Example (TOML)::
+``hi`` are a number (every element) or a list of 9 + len(controller.tuned) numbers (18 for
+``walk`` / ``default``). Example (TOML)::
 
     preset = "quick"
     population = 64
@@ -53,7 +54,8 @@ class ConfigError(ValueError):
 class TrainConfig:
     """Everything that defines a training run (recorded in result.json and the checkpoint)."""
 
-    preset: str = "default"
+    #: A label (the preset the run started from); ``TrainConfig()`` holds the ``quick`` numbers.
+    preset: str = "quick"
     # GA
     population: int = 64
     generations: int = 20
@@ -174,7 +176,8 @@ WALK = {
     "hi": [2.0] * N_S + [0.2, 1500.0, 100.0, 1.5, 1500.0, 100.0, 1.5, 0.6, 1.0],
     "controller": {"reserve": True, "phase_sync": True, "tuned": list(WALK_TUNED)},
 }
-# CPU, <= 10 min on 2 cores (measured 5 min 38 s for the GA, docs/benchmarks.md).
+# CPU, <= 10 min on 2 cores (measured: GA 4 min 57 s on an AMD EPYC, 5 min 27 s on an Intel
+# Xeon, 5 min 44 s wall in all; docs/benchmarks.md).
 PRESETS["walk"] = {"population": 64, "generations": 12, "t_final": 4.0, **WALK}
 # GPU: the paper's 30 generations and t_f = 10 s; population 1024 (× 3 rollouts each).
 PRESETS["walk-gpu"] = {"population": 1024, "generations": 30, "t_final": 10.0, "elite": 16,

@@ -1,4 +1,5 @@
-"""``python -m jaxgait.train``: optimise the scale vector s with the GA ([KJ] §2.4, §3).
+"""``python -m jaxgait.train``: optimise the genome (the scale vector s, plus the gains the preset
+tunes: 18 genes for the default ``walk``) with the GA ([KJ] §2.4, §3).
 
 Each generation evaluates the whole population in one batched, jitted MJX call
 (:meth:`jaxgait.simulation.Simulator.cost`) inside one jitted ask -> evaluate -> tell step
