@@ -1,6 +1,6 @@
 """Compare trained results with the paper and the gait data (issue 4, docs/results.md).
 
-    python experiments/compare_results.py RUN_DIR [RUN_DIR ...] [--seconds T] [--md FILE]
+    python experiments/compare_results.py RUN_DIR [RUN_DIR ...] [--seconds T] [--json FILE]
 
 For each ``jaxgait.train`` output directory: re-simulates best_s (and the paper's s under the
 same configuration) for T seconds (default 3 × the run's t_f, the "three times as long" check),
@@ -8,7 +8,8 @@ and prints a markdown table of the walking metrics. It then compares the simulat
 and vertical GRF of one cycle with the gait data: the last complete stride before the end of the
 run or the fall (heel strike to heel strike of the right foot, by the foot-load rising edge), or,
 if the right foot never struck twice, the first stride-time window. Per joint: RMS error (deg) and
-Pearson correlation against the data resampled to the same phase; vertical GRF RMS (BW).
+Pearson correlation against the data resampled to the same phase; vertical GRF RMS and peak
+(BW, right foot); the stride time (s; the data: 0.99 s).
 """
 from __future__ import annotations
 
@@ -49,7 +50,8 @@ def compare(sim, traj, index, t_end):
     i0, i1, how = _cycle_window(t, load_r, bw, float(sim.gait.stride_time), t_end)
     phase = (t[i0:i1] - t[i0]) / max(t[i1 - 1] - t[i0], 1e-9) * 100.0
     data_pct = np.asarray(sim.gait.pct)
-    out = {"window": how, "t0_s": float(t[i0]), "t1_s": float(t[i1 - 1])}
+    out = {"window": how, "t0_s": float(t[i0]), "t1_s": float(t[i1 - 1]),
+           "stride_s": float(t[i1 - 1] - t[i0])}
     for j, name in enumerate(("hip", "knee", "ankle")):
         sim_deg = np.rad2deg(q[i0:i1, 3 + j])
         ref = np.interp(phase, data_pct, np.rad2deg(np.asarray(sim.gait.angles)[:, j]))
@@ -59,6 +61,7 @@ def compare(sim, traj, index, t_end):
         ref = np.interp(phase, data_pct, np.asarray(sim.gait.grf)[:, 0])
         simv = load_r[i0:i1] / bw
         out["grf_vert_rms_BW"] = float(np.sqrt(np.mean((simv - ref) ** 2)))
+        out["grf_vert_peak_BW"] = float(simv.max())          # right foot, over the cycle
         out["grf_vert_corr"] = float(np.corrcoef(simv, ref)[0, 1]) if np.std(simv) > 0 else None
     return out
 
@@ -86,7 +89,7 @@ def main(argv=None) -> int:
                          **m, **compare(sim, traj, i, t_end)})
     keys = ["run", "who", "seconds", "fall_time_s", "distance_m", "mean_speed_mps", "heel_strikes",
             "cost", "hip_rms_deg", "hip_corr", "knee_rms_deg", "knee_corr", "ankle_rms_deg",
-            "ankle_corr", "grf_vert_rms_BW", "grf_vert_corr", "window"]
+            "ankle_corr", "grf_vert_rms_BW", "grf_vert_corr", "grf_vert_peak_BW", "stride_s", "window"]
 
     def fmt(v):
         if isinstance(v, float):

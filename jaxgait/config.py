@@ -25,6 +25,8 @@ Presets (numbers easy to change; see docs):
 * ``walk``:    the walking extension (reserve actuators + SIMBICON balance, docs/results.md
   §2.1) on the CPU in <= 10 min on 2 cores; ``walk-gpu`` the same on a GPU with population
   1024, 30 generations and t_f = 10 s.
+* ``walk-track``: ``walk`` plus joint tracking by the muscles and a cost on the reserves (a
+  larger muscle share of the torque; CPU).
 * ``quick``:   the paper-faithful controller (no extension), sized for a 2-core CPU.
 * ``paper``:   the paper-faithful full GPU run: population 4096, 30 generations ([KJ] §3),
   t_f = 10 s.
@@ -182,6 +184,18 @@ PRESETS["walk"] = {"population": 64, "generations": 12, "t_final": 4.0, **WALK}
 # GPU: the paper's 30 generations and t_f = 10 s; population 1024 (× 3 rollouts each).
 PRESETS["walk-gpu"] = {"population": 1024, "generations": 30, "t_final": 10.0, "elite": 16,
                        "tournament": 4, **WALK}
+# The walking extension with the muscles doing more of the feedback (docs/results.md §2.1): the
+# joint-tracking extension (ControllerParams.tracking: PD of the data's joint angles on the
+# monoarticular muscle pairs, gains track_kp, track_kd tuned) beside the reserves, and a cost
+# on the reserves λ_r = 5e-4 (as OpenSim CMC penalises reserves). 20 genes.
+PRESETS["walk-track"] = {
+    **PRESETS["walk"],
+    "lo": WALK["lo"] + [0.0, 0.0],
+    "hi": WALK["hi"] + [40.0, 3.0],
+    "controller": {**WALK["controller"], "tracking": True,
+                   "tuned": list(WALK_TUNED) + ["track_kp", "track_kd"]},
+    "cost": {"lam_reserve": 5e-4},
+}
 # No flags: a body that walks (the requirement), so the extension, on the CPU.
 PRESETS["default"] = dict(PRESETS["walk"])
 DEFAULT_PRESET = "default"

@@ -129,17 +129,32 @@ WALK_GENOME = [1.1397262811660767, 0.9169201254844666, 1.7347432374954224, 0.792
                0.4651874899864197, 0.27542397379875183, 0.805274486541748]
 
 
-def test_walk_preset_genome_walks():
-    """The `walk` presets' controller with the committed GPU genome walks on the CPU: no fall in
-    3 s, both feet strike at least twice, mean speed within 15 % of the data's, and the trunk
-    stays within the cost's barrier band (a gait, not a stumble)."""
+#: The best genome of the committed `walk-track` run (experiments/results/cpu_walk_track): then
+#: the tracking gains track_kp, track_kd.
+WALK_TRACK_GENOME = [0.7131823897361755, 0.4998076856136322, 0.14025025069713593,
+                     0.7119717001914978, 0.701932966709137, 0.5236732959747314, 0.4032639265060425,
+                     1.2196606397628784, 0.9641550183296204, 0.016540171578526497,
+                     1175.096435546875, 84.25752258300781, 0.39757299423217773, 993.4055786132812,
+                     67.02283477783203, 0.4502054750919342, 0.12733452022075653,
+                     0.7346539497375488, 1.6037182807922363, 0.22226780652999878]
+
+
+@pytest.mark.parametrize("preset, genome, muscle_share", [
+    ("walk", WALK_GENOME, 0.2),
+    ("walk-track", WALK_TRACK_GENOME, 0.35),   # muscle tracking: the muscles carry more
+])
+def test_walk_preset_genome_walks(preset, genome, muscle_share):
+    """The walking presets' controllers with their committed genomes walk on the CPU: no fall in
+    3 s, both feet strike at least twice, mean speed within 15 % of the data's, the trunk stays
+    within the cost's barrier band (a gait, not a stumble), and the muscles supply at least the
+    given share of the summed torque RMS."""
     from jaxgait.config import build_config
     from jaxgait.evaluate import build_simulator
 
-    cfg = build_config(preset="walk")
-    assert cfg.genome_dim == len(WALK_GENOME)
+    cfg = build_config(preset=preset)
+    assert cfg.genome_dim == len(genome)
     sim = build_simulator(cfg, t_final=3.0)
-    out = sim.evaluate(jnp.asarray([WALK_GENOME], jnp.float32))
+    out = sim.evaluate(jnp.asarray([genome], jnp.float32))
     assert not bool(out.fallen[0]) and not bool(out.diverged[0])
     assert np.all(np.asarray(out.heel_strikes[0]) >= 2), out.heel_strikes
     speed = float(out.mean_speed[0])
@@ -147,4 +162,5 @@ def test_walk_preset_genome_walks():
     cp = CostParams()
     dy = np.array([float(out.y_min[0]), float(out.y_max[0])]) - float(out.y_init[0])
     assert cp.y_down < dy[0] and dy[1] < cp.y_up, dy
-    assert float(out.reserve_rms[0]) > 1.0
+    r, m = float(out.reserve_rms[0]), float(out.muscle_rms[0])
+    assert r > 1.0 and m / (r + m) > muscle_share, (r, m)
