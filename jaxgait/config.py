@@ -149,7 +149,7 @@ class TrainConfig:
         """A validated config from a saved dict (:meth:`to_dict`, as in result.json and the
         checkpoint). Missing fields take the dataclass defaults, never a preset's values: a
         saved run re-simulates the same whatever the presets are now."""
-        return build_config(overrides=d, source=source, preset=d.get("preset", DEFAULT_PRESET),
+        return build_config(overrides=d, source=source, preset=d.get("preset", cls.preset),
                             layer_preset=False)
 
 

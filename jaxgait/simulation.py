@@ -211,18 +211,19 @@ def step(st: Statics, mx, data, genome, profile, ref, state: SimState):
 
     def applied(qv):
         """Velocity-dependent generalized forces: ground contact, joint-limit damping and the
-        reserve actuators (when on)."""
+        reserve actuators (when on); the (2, 3) reserve torques ride along as an aux output."""
         g_, w_ = contact.contact_forces(pos, jnp.einsum("pcq,q->pc", J, qv), state.anchor,
                                         st.body_weight, st.cp)
         q = jnp.einsum("pcq,pc->q", J, g_) + body.joint_limit_torques(qpos, qv, st.jl)
+        r = jnp.zeros((2, 3), qpos.dtype)
         if st.ctrl.reserve:
             r = reserve(qv)
             q = q.at[3:6].add(r[0]).at[6:9].add(r[1])
-        return q
+        return q, r
 
-    q_ext = applied(qvel)
+    q_ext, tau_res = applied(qvel)
     q_mus = jnp.zeros(9, qpos.dtype).at[3:6].set(tau_legs[0]).at[6:9].set(tau_legs[1])
-    tau_res_sq = jnp.sum(reserve(qvel) ** 2) if st.ctrl.reserve else jnp.zeros((), qpos.dtype)
+    tau_res_sq = jnp.sum(tau_res ** 2)
     tau_sq = state.tau_sq + st.dt * jnp.stack([tau_res_sq, jnp.sum(tau_legs ** 2)])
     data = data.replace(qpos=qpos, qvel=qvel, qfrc_applied=q_ext + q_mus)
     if st.sp.integrator == "mjx_euler":
@@ -231,7 +232,7 @@ def step(st: Statics, mx, data, genome, profile, ref, state: SimState):
     else:
         # Linearly implicit Euler in the velocity-dependent forces (like MuJoCo's
         # "implicitfast" for its own damping): (M - dt ∂Q/∂q̇) q̈ = qfrc_smooth.
-        D = jax.jacfwd(applied)(qvel)
+        D, _ = jax.jacfwd(applied, has_aux=True)(qvel)
         data = _mjx_forward(mx, data)
         M = _mjx_full_m(mx, data)
         qacc = jnp.linalg.solve(M - st.dt * D, data.qfrc_smooth)
