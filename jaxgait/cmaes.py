@@ -54,7 +54,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .ga import _as_key
+from .ga import _as_key, arrays_to_fields, fields_to_arrays
 
 #: Fitness given to non-finite or invalid individuals for ranking.
 WORST = float("inf")
@@ -471,12 +471,9 @@ def run(key, params: CMAParams, evaluate_fn: Callable, generations: int, x0=None
 
 def state_to_arrays(state: CMAState) -> dict[str, np.ndarray]:
     """The state as host numpy arrays (exact bits), keyed by field name."""
-    return {name: np.asarray(jax.device_get(getattr(state, name))) for name in STATE_FIELDS}
+    return fields_to_arrays(state, STATE_FIELDS)
 
 
 def state_from_arrays(arrays: dict) -> CMAState:
     """Inverse of :func:`state_to_arrays` (dtypes preserved)."""
-    missing = [n for n in STATE_FIELDS if n not in arrays]
-    if missing:
-        raise ValueError(f"CMA-ES state is missing field {missing[0]!r}")
-    return CMAState(**{n: jnp.asarray(np.asarray(arrays[n])) for n in STATE_FIELDS})
+    return arrays_to_fields(CMAState, arrays, STATE_FIELDS, "CMA-ES")

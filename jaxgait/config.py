@@ -212,8 +212,6 @@ def translate_legacy(d: dict) -> dict:
         raise ConfigError(str(e)) from None
     d["controller"] = spec.to_dict()
     d.setdefault("muscles", "kimjo")
-    if "init_paper_s" in d:
-        d.setdefault("init_default", False)
     return d
 
 

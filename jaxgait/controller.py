@@ -47,15 +47,10 @@ def _part_classes():
     from .control.initial import InitialState
     from .control.paper import FeedForward, TrunkPD
     from .control.reserve import Reserve
+    from .control.reflex import Reflex
     from .control.tracking import Tracking
-    out = {"feedforward": FeedForward, "trunk": TrunkPD, "tracking": Tracking, "reserve": Reserve,
-           "initial": InitialState}
-    try:
-        from .control.reflex import Reflex
-        out["reflex"] = Reflex
-    except ImportError:  # pragma: no cover - the reflex part is optional during development
-        pass
-    return out
+    return {"feedforward": FeedForward, "trunk": TrunkPD, "tracking": Tracking, "reserve": Reserve,
+            "reflex": Reflex, "initial": InitialState}
 
 
 PARTS = ("feedforward", "trunk", "tracking", "reserve", "reflex", "initial")

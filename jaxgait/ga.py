@@ -311,14 +311,24 @@ def run(key, params: GAParams, evaluate_fn: Callable, generations: int, x0=None,
 # (De)serialisation for checkpoints
 # --------------------------------------------------------------------------------------------
 
+def fields_to_arrays(state, fields) -> dict[str, np.ndarray]:
+    """A state dataclass's ``fields`` as host numpy arrays (exact bits), keyed by field name."""
+    return {name: np.asarray(jax.device_get(getattr(state, name))) for name in fields}
+
+
+def arrays_to_fields(cls, arrays: dict, fields, label: str):
+    """Inverse of :func:`fields_to_arrays` (dtypes preserved); ValueError names a missing field."""
+    missing = [n for n in fields if n not in arrays]
+    if missing:
+        raise ValueError(f"{label} state is missing field {missing[0]!r}")
+    return cls(**{n: jnp.asarray(np.asarray(arrays[n])) for n in fields})
+
+
 def state_to_arrays(state: GAState) -> dict[str, np.ndarray]:
     """The state as host numpy arrays (exact bits), keyed by field name."""
-    return {name: np.asarray(jax.device_get(getattr(state, name))) for name in STATE_FIELDS}
+    return fields_to_arrays(state, STATE_FIELDS)
 
 
 def state_from_arrays(arrays: dict) -> GAState:
     """Inverse of :func:`state_to_arrays` (dtypes preserved)."""
-    missing = [n for n in STATE_FIELDS if n not in arrays]
-    if missing:
-        raise ValueError(f"GA state is missing field {missing[0]!r}")
-    return GAState(**{n: jnp.asarray(np.asarray(arrays[n])) for n in STATE_FIELDS})
+    return arrays_to_fields(GAState, arrays, STATE_FIELDS, "GA")

@@ -404,14 +404,13 @@ def initial_state(st: Statics, params: dict, tables: Tables, q0_legs, qd0_legs, 
     qpos = qpos.at[2].set(theta_des + dpitch)      # dpitch: SimParams.robust_* perturbation
     pts = body.contact_points(st.geom, qpos, st.hip_height)
     qpos = qpos.at[1].set(-jnp.min(pts[:, 1]))
-    qvel0 = qvel.at[2].set(0.0)
     pts = body.contact_points(st.geom, qpos, st.hip_height)
     com = body.trunk_com(st.geom, qpos, st.hip_height)
     zero = jnp.zeros((), dtype)
     l_mtc = jax.vmap(lambda th: muscles.mtc_length(th, st.mp))(q0_legs)
     l_opt = jnp.broadcast_to(jnp.asarray(st.mp.l_opt, dtype), (2, 9))
     state = SimState(
-        qpos=qpos, qvel=qvel0, act=jnp.full((2, 9), st.ap.delta, dtype), l_ce=l_opt,
+        qpos=qpos, qvel=qvel, act=jnp.full((2, 9), st.ap.delta, dtype), l_ce=l_opt,
         v_ce=jnp.zeros((2, 9), dtype), anchor=pts[:, 0], t=zero, phase0=st.clock.init(dtype),
         ctrl=(), foot_on=jnp.array([True, True]), t_off=jnp.zeros(2, dtype),
         heel_strikes=jnp.zeros(2, jnp.int32), y_init=com[1], x_init=com[0], y_min=com[1],
@@ -423,7 +422,7 @@ def initial_state(st: Statics, params: dict, tables: Tables, q0_legs, qd0_legs, 
     ctrl = st.controller
     f_se = jnp.zeros((2, 9), dtype)
     for _ in range(2):
-        sensors = sensors_of(st, state, qvel0, f_se, load, pts)
+        sensors = sensors_of(st, state, qvel, f_se, load, pts)
         cstate = ctrl.init(params, sensors, st.env, tables)
         _, drive = ctrl.step(params, cstate, sensors, st.env, tables)
         u0 = jnp.clip(drive.u, 0.0, 1.0)
@@ -431,8 +430,8 @@ def initial_state(st: Statics, params: dict, tables: Tables, q0_legs, qd0_legs, 
         l_ce = jax.vmap(lambda lm, a: equilibrium_l_ce(lm, a, st.mp))(l_mtc, a0)
         f_se = muscles.tendon_force(l_mtc - l_ce, st.mp)
         state = dataclasses.replace(state, act=a0, l_ce=l_ce)
-    cstate = ctrl.init(params, sensors_of(st, state, qvel0, f_se, load, pts), st.env, tables)
-    return dataclasses.replace(state, qvel=qvel, ctrl=cstate)
+    cstate = ctrl.init(params, sensors_of(st, state, qvel, f_se, load, pts), st.env, tables)
+    return dataclasses.replace(state, ctrl=cstate)
 
 
 # ------------------------------------------------------------------------------------------
