@@ -1,13 +1,17 @@
 """Training configuration: a frozen :class:`TrainConfig`, presets, TOML/JSON loading, validation.
 
-Precedence (lowest first): the preset (``--preset``, else the file's ``preset`` key, else
+Precedence (lowest first): the TrainConfig defaults < the preset (``--preset``, else the file's ``preset`` key, else
 ``default``) < the config file (``--config FILE``, TOML or JSON) < explicit command-line flags.
 
 A config file holds any :class:`TrainConfig` field at top level, plus the tables
 ``[controller]`` (a :class:`jaxgait.controller.ControllerSpec`: ``parts``, ``clock``,
 ``genes``, ``[controller.options.PART]``, ``[controller.values]``, ``[controller.bounds]``),
 ``[cost]`` (:class:`jaxgait.params.CostParams`), ``[muscle]`` (scalar overrides of the muscle
-set) and ``[sim]`` (:class:`jaxgait.params.SimParams` fields). Unknown keys are an error naming
+set), ``[sim]`` (:class:`jaxgait.params.SimParams` fields, ``dt``, ``t_final`` and
+``robust_samples`` included) and ``[ga]`` (the search: optimizer, population, generations, seed,
+the GA's and CMA-ES's settings, lo/hi; the same keys are accepted at top level, but not both).
+There is one default: the :class:`TrainConfig` field defaults are the default run, and a
+preset states only how it differs from them. Unknown keys are an error naming
 the key. ``lo`` and ``hi`` (optional) are a number or a list of ``genome_dim`` numbers; by
 default the bounds are those the controller's genes declare (with ``[controller.bounds]``).
 Example (TOML)::
@@ -62,16 +66,25 @@ class ConfigError(ValueError):
     """An invalid configuration; the message is one line."""
 
 
+#: The muscle-reflex controller of [GH10] (muscles alone), the default run's controller.
+REFLEX_CONTROLLER = {"parts": ["reflex"], "genes": "ALL"}
+#: The default run's cost: after SCONE's gait objective (MeasureGait10Grf.scone: gait measure
+#: with a minimum speed of 1 m/s, effort, vertical GRF above 1.4 BW) on top of the paper's terms.
+REFLEX_COST = {"lam_speed": 100.0, "v_min": 1.0, "lam_effort": 1.0, "lam_grf": 10.0,
+               "lam_limit": 1.0}
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything that defines a training run (recorded in result.json and the checkpoint)."""
 
-    #: A label (the preset the run started from).
-    preset: str = "quick"
-    # Search
-    optimizer: str = "ga"
-    population: int = 64
-    generations: int = 20
+    #: A label (the preset the run started from). The field defaults are the default run (what
+    #: ``python -m jaxgait.train`` does with no flags): the preset ``default`` adds nothing.
+    preset: str = "default"
+    # Search (a config file may group these under ``[ga]``)
+    optimizer: str = "cmaes"
+    population: int = 32
+    generations: int = 40
     seed: int = 0
     #: Bounds of the genome (None: the controller's declared gene bounds).
     lo: tuple | None = None
@@ -85,10 +98,10 @@ class TrainConfig:
     mutation_sigma: float = 0.1
     mutation_rate: float = 0.2
     #: CMA-ES: initial step size in the normalised [0, 1]^D box of the bounds.
-    cma_sigma: float = 0.1
+    cma_sigma: float = 0.05
     #: Start the search from the controller's default genome (the paper's s for the paper's
     #: controller, the published gains for the reflexes): GA seeds it, CMA-ES centres on it.
-    init_default: bool = False
+    init_default: bool = True
     #: Put the paper's s into the initial population (kept for old configs).
     init_paper_s: bool = False
     # Simulation
@@ -103,8 +116,8 @@ class TrainConfig:
     data: str | None = None
     #: The muscle set ("gh10" physiological, the default; "kimjo" = [KJ] Table 2 as printed).
     muscles: str = "gh10"
-    controller: dict = field(default_factory=dict)
-    cost: dict = field(default_factory=dict)
+    controller: dict = field(default_factory=lambda: dict(REFLEX_CONTROLLER))
+    cost: dict = field(default_factory=lambda: dict(REFLEX_COST))
     #: Overrides of :class:`jaxgait.params.MuscleParams` scalars (e.g. ``width``).
     muscle: dict = field(default_factory=dict)
     # Refinement
@@ -211,7 +224,10 @@ def translate_legacy(d: dict) -> dict:
     except ValueError as e:
         raise ConfigError(str(e)) from None
     d["controller"] = spec.to_dict()
-    d.setdefault("muscles", "kimjo")
+    # fields added since, at the values those runs had (the field defaults were theirs then)
+    for k, v in (("muscles", "kimjo"), ("optimizer", "ga"), ("init_default", False),
+                 ("cma_sigma", 0.1), ("cost", {})):
+        d.setdefault(k, v)
     return d
 
 
@@ -222,11 +238,16 @@ def translate_legacy(d: dict) -> dict:
 #: The paper's controller: diag(s) a_ff + trunk PD, the GA tunes s ∈ [0.5, 8]⁹.
 PAPER_CONTROLLER = {"parts": ["feedforward", "trunk"], "genes": ["s"], "bounds": {"s": [0.5, 8.0]}}
 
+#: What every preset of the paper's GA sets where it differs from the default run: the GA from a
+#: uniform population, the paper's cost (no SCONE-like terms).
+GA_BASE = {"optimizer": "ga", "init_default": False, "cma_sigma": 0.1, "cost": {}}
+
 PRESETS: dict[str, dict[str, Any]] = {
     # The paper-faithful controller on a 2-core CPU: 64 x 5 s x 20 generations.
-    "quick": {"population": 64, "generations": 20, "t_final": 5.0, "controller": PAPER_CONTROLLER},
+    "quick": {**GA_BASE, "population": 64, "generations": 20, "t_final": 5.0,
+              "controller": PAPER_CONTROLLER},
     # The full run of [KJ] §3 on one GPU: population 4096, 30 generations, t_f = 10 s.
-    "paper": {"population": 4096, "generations": 30, "t_final": 10.0, "elite": 16,
+    "paper": {**GA_BASE, "population": 4096, "generations": 30, "t_final": 10.0, "elite": 16,
               "tournament": 4, "controller": PAPER_CONTROLLER},
 }
 
@@ -236,6 +257,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 WALK_TUNED = ("theta_des", "reserve_kp", "reserve_kd", "reserve_ankle", "reserve_torso_kp",
               "reserve_torso_kd", "reserve_cd", "reserve_cv", "reserve_ff")
 WALK = {
+    **GA_BASE,
     "robust_samples": 3,
     "muscles": "kimjo",
     "controller": {"parts": ["feedforward", "trunk", "reserve"], "clock": "sync",
@@ -252,23 +274,28 @@ PRESETS["walk-track"] = {
     "cost": {"lam_reserve": 5e-4},
 }
 
-#: The muscle-reflex controller of [GH10] (muscles alone): CMA-ES from the published gains.
-REFLEX_CONTROLLER = {"parts": ["reflex"], "genes": "ALL"}
-#: Cost after SCONE's gait objective (MeasureGait10Grf.scone: gait measure with a minimum speed
-#: of 1 m/s, effort, vertical GRF above 1.4 BW) on top of the paper's terms.
-REFLEX_COST = {"lam_speed": 100.0, "v_min": 1.0, "lam_effort": 1.0, "lam_grf": 10.0,
-               "lam_limit": 1.0}
-PRESETS["reflex"] = {"optimizer": "cmaes", "population": 32, "generations": 40, "t_final": 5.0,
-                     "init_default": True, "cma_sigma": 0.05, "controller": REFLEX_CONTROLLER,
-                     "cost": REFLEX_COST}
-# GPU: population 256 × 3 rollouts (nominal, speed ± 5 %, pitch ± 0.02 rad; the worst counts).
-PRESETS["reflex-gpu"] = {**PRESETS["reflex"], "population": 256, "generations": 100,
-                         "t_final": 10.0, "robust_samples": 3}
+#: ``reflex`` is the default run (the TrainConfig defaults), named.
+PRESETS["reflex"] = {}
+#: The robust search's cost: REFLEX_COST with a minimum speed inside the walking target
+#: (1.2-1.65 m/s), a GRF weight that makes a heel-strike spike cost as much as the barrier, and the
+#: barrier's exponent clipped at 4 (e⁴ ≈ 55 per unit of time spent fallen instead of ~3e4) so a
+#: fall ranks with standing still by the time lost, as SCONE's GaitMeasure does: with the
+#: paper's clip a perturbed sample's fall outweighs everything and the search stands still
+#: (experiments/results/reflex_gpu_h200, 0.11 m/s).
+REFLEX_ROBUST_COST = {**REFLEX_COST, "v_min": 1.25, "lam_grf": 50.0, "exp_clip": 4.0}
+# GPU: population 128 × 5 rollouts (nominal and 4 initial conditions over speed ± 10 % and
+# pitch ± 0.05 rad, the perturbations of the robustness test; the worst counts), 8 s, plus the
+# initial-state genes. Meant to start from a walker: --init-from experiments/results/cpu_reflex_default.
+PRESETS["reflex-gpu"] = {**PRESETS["reflex"], "population": 128, "generations": 300,
+                         "t_final": 8.0, "robust_samples": 5,
+                         "sim": {"robust_dv": 0.10, "robust_dpitch": 0.05},
+                         "controller": {"parts": ["reflex", "initial"], "genes": "ALL"},
+                         "cost": REFLEX_ROBUST_COST}
 PRESETS["hybrid"] = {**PRESETS["reflex"],
                      "controller": {"parts": ["feedforward", "reflex"], "genes": "ALL",
                                     "values": {"s": [0.0] * N_S}, "bounds": {"s": [0.0, 2.0]}}}
-# No flags: the muscles alone.
-PRESETS["default"] = dict(PRESETS["reflex"])
+# No flags: the muscles alone (the TrainConfig defaults).
+PRESETS["default"] = {}
 DEFAULT_PRESET = "default"
 
 _FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
@@ -320,12 +347,18 @@ def build_config(*, preset: str | None = None, file_values: dict | None = None,
 
     ``layer_preset=False`` (a saved config) skips the preset's values and keeps its name as a
     label only."""
-    file_values = dict(file_values or {})
-    overrides = dict(overrides or {})
+    file_values = _lift(file_values or {}, source)
+    overrides = _lift(overrides or {}, "flags")
     name = preset if preset is not None else file_values.get("preset", DEFAULT_PRESET)
     if not isinstance(name, str) or (layer_preset and name not in PRESETS):
         raise ConfigError(f"unknown preset {name!r} (choose from {', '.join(sorted(PRESETS))})")
-    values: dict[str, Any] = {"preset": name, **(PRESETS[name] if layer_preset else {})}
+    # The base layer is the TrainConfig defaults (the default run); a preset's tables replace
+    # the base's, the file's and the flags' tables are merged key by key into what is below.
+    # A saved config (layer_preset=False) is complete: nothing is layered under it.
+    values: dict[str, Any] = {"preset": name}
+    if layer_preset:
+        values.update({k: dict(_FIELDS[k].default_factory()) for k in _TABLES})
+        values.update(PRESETS[name])
     for src, d in ((source, file_values), ("flags", overrides)):
         _check_keys(d, src)
         for k, v in d.items():
@@ -348,6 +381,38 @@ def build_config(*, preset: str | None = None, file_values: dict | None = None,
     cfg = TrainConfig(**values)
     validate(cfg)
     return cfg
+
+
+#: Fields a config file may also give in the ``[ga]`` table (the search) and those of
+#: :class:`jaxgait.params.SimParams` that TrainConfig holds at top level (also under ``[sim]``).
+GA_TABLE_FIELDS = ("optimizer", "population", "generations", "seed", "elite", "tournament",
+                   "crossover", "crossover_rate", "sbx_eta", "blx_alpha", "mutation_sigma",
+                   "mutation_rate", "cma_sigma", "init_default", "init_paper_s", "lo", "hi")
+SIM_TOP_FIELDS = ("dt", "t_final", "robust_samples")
+
+
+def _lift(d: dict, source: str) -> dict:
+    """The ``[ga]`` table's keys, and ``[sim]``'s dt / t_final / robust_samples, moved to the top
+    level where TrainConfig holds them; a key given in both places is an error."""
+    d = dict(d)
+    moved = []
+    ga = d.pop("ga", None)
+    if ga is not None:
+        if not isinstance(ga, dict):
+            raise ConfigError(f"{source}: 'ga' must be a table of parameters")
+        for k in ga:
+            if k not in GA_TABLE_FIELDS:
+                raise ConfigError(f"{source}: unknown key {'ga.' + k!r}")
+        moved += [("ga", k, v) for k, v in ga.items()]
+    if isinstance(d.get("sim"), dict):
+        sim = dict(d["sim"])
+        moved += [("sim", k, sim.pop(k)) for k in SIM_TOP_FIELDS if k in sim]
+        d["sim"] = sim
+    for table, k, v in moved:
+        if k in d:
+            raise ConfigError(f"{source}: {k!r} given both at top level and in [{table}]")
+        d[k] = v
+    return d
 
 
 def _check_keys(d: dict, source: str) -> None:

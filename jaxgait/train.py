@@ -39,7 +39,8 @@ from . import io as jio
 from . import optimizers
 from .config import PAPER_S, PRESETS, ConfigError, TrainConfig, build_config, load_config_file
 from .evaluate import (DataError, UsageError, _Parser, build_simulator, load_gait_data,
-                       recorded_rollout, run_metrics, write_model_xml, write_opensim)
+                       read_result, recorded_rollout, run_metrics, write_model_xml,
+                       write_opensim)
 
 PROG = "jaxgait.train"
 CHECKPOINT = "checkpoint.npz"
@@ -79,6 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", default=None, help="output directory (runs/latest)")
     p.add_argument("--refine-steps", dest="refine_steps", type=int, default=None)
     p.add_argument("--devices", type=int, default=None, help="devices to use (default: all)")
+    p.add_argument("--init-from", dest="init_from", metavar="DIR", default=None,
+                   help="start the search from the best genome of the saved run in DIR")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
     p.add_argument("--overwrite", action="store_true", help="replace a run already in OUT")
     p.add_argument("--no-progress", dest="no_progress", action="store_true",
@@ -100,6 +103,39 @@ def _holds_run(out: Path) -> bool:
     return (out / CHECKPOINT).exists() or (out / RESULT).exists()
 
 
+def seeded_from(cfg: TrainConfig, run_dir: Path) -> TrainConfig:
+    """``cfg`` started from the saved run in ``run_dir`` (``--init-from``).
+
+    Every controller parameter of ``cfg`` that the saved controller also has (same name and
+    size) takes the saved run's value, over the preset's and the config file's: its best
+    genome's genes and its fixed values. ``init_default`` is switched on, so the GA
+    seeds and CMA-ES centres on that genome. The values land in ``cfg.controller``, so the new
+    run's ``result.json`` holds its start without needing ``run_dir``.
+    """
+    try:
+        _, best, saved = read_result(run_dir)
+    except (ValueError, ConfigError) as e:
+        raise UsageError(f"--init-from: {str(e).splitlines()[0]}") from None
+    sspec, spec = saved.controller_spec(), cfg.controller_spec()
+    vals = sspec.fixed_values()
+    i = 0
+    for g, n, _, _ in sspec.layout():
+        vals[g] = np.asarray(best[i:i + n], np.float64)
+        i += n
+    table = spec.param_table()
+    shared = {k: v for k, v in vals.items() if k in table and table[k].size == v.size}
+    if not set(shared) & set(spec.genes):
+        raise UsageError(f"--init-from {run_dir}: its controller shares no gene with this one "
+                         f"({list(spec.genes)})")
+    if saved.muscles != cfg.muscles:
+        print(f"{PROG}: warning: --init-from {run_dir} was trained with muscles "
+              f"{saved.muscles!r}, this run uses {cfg.muscles!r}", file=sys.stderr)
+    start = {k: (float(v[0]) if v.size == 1 else [float(x) for x in v]) for k, v in shared.items()}
+    controller = {**cfg.controller, "values": {**(cfg.controller.get("values") or {}), **start}}
+    return build_config(preset=cfg.preset, overrides={**cfg.to_dict(), "controller": controller,
+                                                      "init_default": True}, layer_preset=False)
+
+
 def prepare(args, *, writer: bool = True) -> tuple[TrainConfig, "jio.Checkpoint | None"]:
     """The validated config and the checkpoint to resume from (None for a fresh run).
 
@@ -119,11 +155,13 @@ def prepare(args, *, writer: bool = True) -> tuple[TrainConfig, "jio.Checkpoint 
         cfg = build_config(preset=args.preset, file_values=file_values, overrides=flags)
         if cfg.data is not None:
             cfg = dataclasses.replace(cfg, data=str(Path(cfg.data).resolve()))
+        if args.init_from is not None:
+            cfg = seeded_from(cfg, Path(args.init_from))
         if writer and _holds_run(out) and not args.overwrite:
             raise UsageError(f"--out {out} already holds a run; use --resume or --overwrite")
         return cfg, None
-    if args.config or args.preset:
-        raise UsageError("--resume uses the checkpoint's config; drop --config/--preset")
+    if args.config or args.preset or args.init_from:
+        raise UsageError("--resume uses the checkpoint's config; drop --config/--preset/--init-from")
     ckpt = jio.load_checkpoint(out / CHECKPOINT)             # CheckpointError: missing / corrupt
     saved = TrainConfig.from_dict(ckpt.meta.get("config", {}), source=f"{out / CHECKPOINT}")
     for k, v in flags.items():

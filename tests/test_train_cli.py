@@ -167,6 +167,28 @@ def test_config_precedence(tmp_path):
     assert jconfig.TrainConfig.from_dict(cfg.to_dict()) == cfg   # round trip
 
 
+def test_one_default_and_tables():
+    """The TrainConfig field defaults are the default run; [ga] and [sim] set the top-level search
+    and horizon fields, and a key given twice (top level and table) is refused."""
+    d, t = jconfig.build_config(), jconfig.TrainConfig()
+    for f in jconfig.dataclasses.fields(t):
+        if f.name not in ("lo", "hi", "controller"):
+            assert getattr(d, f.name) == getattr(t, f.name), f.name
+    assert d.controller_spec() == t.controller_spec()
+    cfg = jconfig.build_config(preset="quick", file_values={
+        "ga": {"population": 8, "mutation_rate": 0.5}, "sim": {"t_final": 2.0, "decimation": 5},
+        "cost": {"alpha": 20.0}})
+    assert (cfg.population, cfg.mutation_rate, cfg.t_final) == (8, 0.5, 2.0)
+    assert cfg.sim_params().decimation == 5 and cfg.sim_params().t_final == 2.0
+    assert cfg.cost_params().alpha == 20.0 and cfg.optimizer == "ga"      # quick's, kept
+    r = jconfig.build_config(file_values={"cost": {"lam_grf": 3.0}})       # default + one term
+    assert r.cost_params().lam_grf == 3.0 and r.cost_params().lam_speed == 100.0
+    with pytest.raises(jconfig.ConfigError, match="both"):
+        jconfig.build_config(file_values={"population": 8, "ga": {"population": 9}})
+    with pytest.raises(jconfig.ConfigError, match="ga.popsize"):
+        jconfig.build_config(file_values={"ga": {"popsize": 9}})
+
+
 def test_saved_config_does_not_depend_on_presets():
     # A run saved under the label "default" with the paper's controller (9 genes) must load as
     # that run, not as today's default preset (the reflex controller, 27 genes).
@@ -303,6 +325,29 @@ def test_tiny_train_outputs(tiny_run):
     assert header["inDegrees"] == "yes" and "hip_flexion_r" in cols and len(t) > 1
     lines = (tiny_run / "cost_history.csv").read_text().splitlines()
     assert lines[0].startswith("generation,best_cost,mean_cost") and len(lines) == 3
+
+
+def test_init_from_starts_at_the_saved_genome(tiny_run, tmp_path, capsys):
+    """--init-from: the new search's start genome holds the saved run's best genes (clipped into
+    the new bounds), the other genes keep their defaults; a directory without a run is refused
+    (exit 2, one line, nothing written)."""
+    best = np.asarray(jio.read_json(tiny_run / "result.json")["best_s"])
+    args = jtrain.build_parser().parse_args(["--preset", "hybrid", "--init-from", str(tiny_run),
+                                             "--out", str(tmp_path / "new")])
+    cfg, _ = jtrain.prepare(args)
+    assert cfg.init_default
+    spec = cfg.controller_spec()
+    start = np.asarray(cfg.start_genome())
+    lo, hi = np.asarray(cfg.lo), np.asarray(cfg.hi)
+    i = 0
+    for name, n, _, _ in spec.layout():
+        want = np.clip(best, lo[i:i + n], hi[i:i + n]) if name == "s" else \
+            np.clip(spec.param_table()[name].default_array(), lo[i:i + n], hi[i:i + n])
+        np.testing.assert_allclose(start[i:i + n], want, rtol=1e-6, err_msg=name)
+        i += n
+    assert not (start[:9] == 0).all()       # the hybrid preset's own s = 0 is replaced
+    assert "init-from" in run_bad(capsys, tmp_path, ["--init-from", str(tmp_path / "none"),
+                                                     "--out", str(tmp_path / "r")])
 
 
 def test_rerun_refused_then_overwrite_with_config_and_refine(tiny_run, tmp_path, capsys, monkeypatch):
