@@ -615,14 +615,22 @@ def _slot_freeze(keep, new, old):
     return jax.tree_util.tree_map(leaf, new, old, is_leaf=lambda x: isinstance(x, DelayLine))
 
 
+def _full_freeze(keep, new, old):
+    """The freeze before 2026-12-16 p.m.: ``where(keep, new, old)`` over every leaf, the
+    controller's delay lines included."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), new, old)
+
+
+_OLD_FREEZE = {"_freeze": _full_freeze}
 VARIANTS = (
     ("old (before issue 12)", "old", {}),
     ("+ D = Jᵀ K J, one contact-law call", "new",
      {"_mjx_dynamics": lambda mx, data, q, v, f: _mjx_old(None, mx, data, q, v, f),
-      "JACOBIAN_BY_JACFWD": True}),
-    ("+ MJX stages only (= new default)", "new", {"JACOBIAN_BY_JACFWD": True}),
-    ("+ closed-form contact J", "new", {"JACOBIAN_BY_JACFWD": False}),
-    ("new default + delay-line slot freeze", "new", {"JACOBIAN_BY_JACFWD": True, "_freeze": _slot_freeze}),
+      "JACOBIAN_BY_JACFWD": True, **_OLD_FREEZE}),
+    ("+ MJX stages only", "new", {"JACOBIAN_BY_JACFWD": True, **_OLD_FREEZE}),
+    ("+ closed-form contact J", "new", {"JACOBIAN_BY_JACFWD": False, **_OLD_FREEZE}),
+    ("+ MJX stages only, delay-line slot freeze", "new", {"JACOBIAN_BY_JACFWD": True, "_freeze": _slot_freeze}),
+    ("+ MJX stages only, controller state not frozen (= new default)", "new", {"JACOBIAN_BY_JACFWD": True}),
 )
 
 

@@ -311,7 +311,8 @@ def fell_over(st: Statics, state: SimState, qpos, com):
 
 def _safety(st: Statics, state: SimState, new: SimState, com, grf):
     """Divergence (non-finite) keeps the old state; a fall keeps the new one. Either way the
-    individual is frozen from then on (its state stops changing), so NaN never spreads."""
+    individual is frozen from then on (its physical state stops changing), so NaN never
+    spreads."""
     finite = jnp.all(jnp.array([jnp.all(jnp.isfinite(x)) for x in
                                 (new.qpos, new.qvel, new.act, new.l_ce, new.anchor)]))
     fell = fell_over(st, state, new.qpos, com)
@@ -326,10 +327,16 @@ def _safety(st: Statics, state: SimState, new: SimState, com, grf):
 
 
 def _freeze(keep, new: SimState, old: SimState) -> SimState:
-    """``where(keep, new, old)`` over every leaf of the state. (Freezing the controller's delay
-    lines through their one written slot instead was measured no faster on the CPU:
-    experiments/profile_step.py --levers, docs/benchmarks.md.)"""
-    return jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), new, old)
+    """``where(keep, new, old)`` over every leaf of the state except the controller's (``ctrl``:
+    its delay lines, the bulk of the state). A frozen individual's controller keeps stepping on
+    its frozen sensors, but nothing reads it again: the body, the events and the cost terms are
+    all frozen, so every output is the same as with ``ctrl`` frozen too, and a NaN in it stays in
+    that individual's own lanes. Measured −6.5 % of the CPU step at batch 64
+    (experiments/profile_step.py --levers, docs/benchmarks.md; freezing the delay lines through
+    their one written slot instead was no faster)."""
+    body = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b),
+                                  dataclasses.replace(new, ctrl=None), dataclasses.replace(old, ctrl=None))
+    return dataclasses.replace(body, ctrl=new.ctrl)
 
 
 def import_mjx():
