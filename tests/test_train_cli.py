@@ -329,8 +329,8 @@ def test_tiny_train_outputs(tiny_run):
 
 def test_init_from_starts_at_the_saved_genome(tiny_run, tmp_path, capsys):
     """--init-from: the new search's start genome holds the saved run's best genes (clipped into
-    the new bounds), the other genes keep their defaults; a directory without a run is refused
-    (exit 2, one line, nothing written)."""
+    the new bounds), the other genes keep their defaults; a directory without a run, or a run
+    that shares no gene with the new controller, is refused (exit 2, one line, nothing written)."""
     best = np.asarray(jio.read_json(tiny_run / "result.json")["best_s"])
     args = jtrain.build_parser().parse_args(["--preset", "hybrid", "--init-from", str(tiny_run),
                                              "--out", str(tmp_path / "new")])
@@ -348,6 +348,12 @@ def test_init_from_starts_at_the_saved_genome(tiny_run, tmp_path, capsys):
     assert not (start[:9] == 0).all()       # the hybrid preset's own s = 0 is replaced
     assert "init-from" in run_bad(capsys, tmp_path, ["--init-from", str(tmp_path / "none"),
                                                      "--out", str(tmp_path / "r")])
+    # the reflexes with one gene (sol_gf) share only the fixed theta_des with the paper's
+    # controller: nothing of the search would start from the saved run, so it is refused
+    conf = tmp_path / "one_gene.toml"
+    conf.write_text('preset = "reflex"\n[controller]\ngenes = ["sol_gf"]\n')
+    assert "shares no gene" in run_bad(capsys, tmp_path, ["--config", str(conf), "--init-from",
+                                                          str(tiny_run), "--out", str(tmp_path / "r")])
 
 
 def test_rerun_refused_then_overwrite_with_config_and_refine(tiny_run, tmp_path, capsys, monkeypatch):
