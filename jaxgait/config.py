@@ -30,7 +30,9 @@ Example (TOML)::
 Presets (numbers easy to change; see docs/results.md):
 
 * ``default``: what runs with no flags: ``reflex``, the muscles alone (no torque motors).
-* ``reflex`` / ``reflex-gpu``: the [GH10] reflex controller, CMA-ES from the published gains.
+* ``reflex``: the [GH10] reflex controller, CMA-ES from the published gains (= ``default``).
+* ``reflex-gpu``: the robust search (5 initial conditions, the worst counts; initial-state genes),
+  meant to start from a walker with ``--init-from`` (docs/results.md §0.1).
 * ``hybrid``: the paper's feed-forward diag(s) a_ff plus the reflexes (CPU).
 * ``quick`` / ``paper``: the paper-faithful controller ([KJ] §2.4; CPU-sized / the full GPU run
   of [KJ] §3, population 4096, 30 generations, t_f = 10 s).
