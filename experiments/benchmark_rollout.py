@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 import time
 from pathlib import Path
@@ -33,6 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+
+from jaxgait.io import machine_name  # noqa: E402
 
 CPU_BATCHES = (1, 64, 1024)
 GPU_BATCHES = (1024, 8192, 65536)
@@ -121,16 +122,6 @@ def bench(batches, n_steps: int, repeats: int, dt: float, seed: int = 0, preset:
     return rows
 
 
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor()
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--gpu", action="store_true", help="GPU batch sizes 1024, 8192, 65536")
@@ -165,7 +156,7 @@ def main(argv=None):
             print(json.dumps(r))
         return rows
     dev = rows[0]["device"]
-    print(f"# rollout benchmark: {dev} ({_cpu_name()}, {jax.local_device_count()} device(s)), "
+    print(f"# rollout benchmark: {dev} ({machine_name()}, {jax.local_device_count()} device(s)), "
           f"{steps} steps of {args.dt * 1e3:g} ms, best of {repeats}, jax {jax.__version__}")
     print("| batch | full steps/s | bare mjx.step steps/s | ratio full/bare | full s | bare s | compile full / bare s |")
     print("|---:|---:|---:|---:|---:|---:|---:|")

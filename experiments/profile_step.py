@@ -48,7 +48,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import platform
 import re
 import sys
 import time
@@ -65,6 +64,7 @@ from jaxgait import body, contact, muscles  # noqa: E402
 from jaxgait import simulation as S  # noqa: E402
 from jaxgait.control.base import Composite  # noqa: E402
 from jaxgait.cost import barrier  # noqa: E402
+from jaxgait.io import machine_name  # noqa: E402
 
 STAGES = ("contact", "muscles", "controller", "implicit D", "dynamics", "solve", "muscle ODE",
           "bookkeeping")
@@ -668,16 +668,6 @@ def _bare(sim, states, steps):
     return lambda a: f(*a)
 
 
-def _machine() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor()
-
-
 def _parse(argv):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 64])
@@ -714,7 +704,7 @@ def main(argv=None):
     impls = ("old", "new") if args.impl == "both" else (args.impl,)
     cfg, sim = build(args.preset, args.dt)
     dev = jax.devices()[0]
-    meta = {"device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}", "machine": _machine(),
+    meta = {"device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}", "machine": machine_name(),
             "preset": args.preset, "muscles": cfg.muscles, "controller": list(cfg.controller_spec().parts),
             "dt": sim.statics.dt, "steps": args.steps, "window_s": args.window, "warmup": args.warmup,
             "jax": jax.__version__, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}

@@ -172,6 +172,18 @@ def load_checkpoint(path) -> Checkpoint:
 _DISTRIBUTIONS = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "optax", "numpy", "jaxgait")
 
 
+def machine_name() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), else ``platform.processor()``: the machine that
+    a benchmark's absolute times belong to."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
 def versions() -> dict[str, str | None]:
     """Versions of Python and of the packages a result depends on (None if not installed)."""
     out: dict[str, str | None] = {"python": platform.python_version()}
