@@ -206,15 +206,21 @@ class ControllerSpec:
         g = np.concatenate([vals[k] for k in self.genes]) if self.genes else np.zeros(0)
         return np.clip(g, lo, hi)
 
+    def gene_values(self, genome) -> dict:
+        """gene name -> its part of ``genome`` (genome_dim,): a scalar for a size-1 gene, a
+        (size,) slice otherwise (numpy or jax, as ``genome`` is)."""
+        out, i = {}, 0
+        for g, n, _, _ in self.layout():
+            out[g] = genome[i] if n == 1 else genome[i:i + n]
+            i += n
+        return out
+
     def param_dict(self, genome) -> dict:
         """name -> jnp array: scalars for size-1 parameters, (size,) vectors otherwise; genes
         from ``genome`` (genome_dim,), the rest fixed."""
         dtype = genome.dtype
         out = {k: jnp.asarray(v if v.size > 1 else v[0], dtype) for k, v in self.fixed_values().items()}
-        i = 0
-        for g, n, _, _ in self.layout():
-            out[g] = genome[i] if n == 1 else genome[i:i + n]
-            i += n
+        out.update(self.gene_values(genome))
         return out
 
 

@@ -117,11 +117,8 @@ def seeded_from(cfg: TrainConfig, run_dir: Path) -> TrainConfig:
     except (ValueError, ConfigError) as e:
         raise UsageError(f"--init-from: {str(e).splitlines()[0]}") from None
     sspec, spec = saved.controller_spec(), cfg.controller_spec()
-    vals = sspec.fixed_values()
-    i = 0
-    for g, n, _, _ in sspec.layout():
-        vals[g] = np.asarray(best[i:i + n], np.float64)
-        i += n
+    vals = {**sspec.fixed_values(),
+            **{k: np.atleast_1d(v) for k, v in sspec.gene_values(np.asarray(best, np.float64)).items()}}
     table = spec.param_table()
     shared = {k: v for k, v in vals.items() if k in table and table[k].size == v.size}
     if not set(shared) & set(spec.genes):
