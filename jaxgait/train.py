@@ -66,7 +66,7 @@ _FLAG_FIELDS = {"optimizer": "optimizer", "muscles": "muscles", "population": "p
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=f"python -m {PROG}", description=__doc__.splitlines()[0])
     p.add_argument("--preset", choices=sorted(PRESETS), default=None,
-                   help="parameter preset (default: 'default' = 'walk', the walking extension on the CPU)")
+                   help="parameter preset (default: 'default' = the reflex controller on muscles alone, CMA-ES on the CPU)")
     p.add_argument("--config", metavar="FILE", default=None, help="TOML or JSON config file")
     p.add_argument("--optimizer", default=None, metavar="ga|cmaes",
                    help="search: the paper's GA or CMA-ES (default: the preset's)")

@@ -83,7 +83,9 @@ def test_checkpoint_from_4_devices_resumes_on_1(tmp_path):
     meta = json.loads((a / "result.json").read_text())
     assert meta["devices"] == 4
     _run(train, "--resume", "--generations", "2", "--out", a, "--devices", "1", "--no-progress")
-    _run(train, *common, "--generations", "2", "--out", b, devices=1)
+    # The same 4 host devices as the resume (of which --devices 1 uses one), so that the two
+    # 1-device runs are the same XLA program and the second is a compilation-cache hit.
+    _run(train, *common, "--generations", "2", "--out", b, "--devices", "1")
     ra, rb = (json.loads((d / "result.json").read_text()) for d in (a, b))
     assert ra["devices"] == 1
     np.testing.assert_allclose(ra["ga_best_s"], rb["ga_best_s"], rtol=1e-6)

@@ -1,0 +1,48 @@
+"""Session set-up: one JAX persistent compilation cache per pytest run.
+
+Many tests build a Simulator of the same configuration (the default reflex run, the paper's
+quick preset) and some start ``python -m jaxgait.train`` in subprocesses; each would compile the
+same rollout again (20–30 s on 2 cores). The cache keys an executable on its HLO, compile
+options and devices, so a hit is the very program a fresh compile would give: results do not
+change, only the compile time goes. The directory is new and empty for every session and removed
+at its end, so no test ever runs a program compiled by an earlier session or by other code.
+Subprocess tests and pytest-xdist workers inherit it through the environment.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+
+#: Made by the first process of the run (pytest itself, or the controller under pytest-xdist);
+#: workers and subprocesses inherit it through the environment.
+_OWNER = "JAXGAIT_TEST_JIT_CACHE" not in os.environ
+if _OWNER:
+    os.environ["JAXGAIT_TEST_JIT_CACHE"] = tempfile.mkdtemp(prefix="jaxgait-test-jit-cache-")
+_CACHE = os.environ["JAXGAIT_TEST_JIT_CACHE"]
+os.environ["JAX_COMPILATION_CACHE_DIR"] = _CACHE
+os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.5"
+
+import jax  # noqa: E402  (after the environment, so subprocesses and this process agree)
+
+jax.config.update("jax_compilation_cache_dir", _CACHE)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+def pytest_unconfigure(config):
+    """The owner removes the cache when the whole run ends (workers leave it to the owner)."""
+    if _OWNER:
+        shutil.rmtree(_CACHE, ignore_errors=True)
+
+
+#: Test files that compile the most (measured with --durations), run first: under pytest-xdist
+#: the long ones then overlap the many short ones instead of running alone at the end. Whole
+#: files move, so module-scoped fixtures are still set up once per worker.
+SLOW_FIRST = ("test_sharding.py", "test_train_cli.py", "test_simulation.py", "test_step_exact.py",
+              "test_outputs.py", "test_reserve.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Order only (a stable sort by file): which tests run, and what they assert, is unchanged."""
+    rank = {name: i for i, name in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(SLOW_FIRST)))
