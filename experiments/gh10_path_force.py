@@ -35,7 +35,7 @@ def path_force_set():
 def report(mp, out):
     """Issue 9's numbers for one muscle set: a > 1 shares, fibre-range failures, EMG, §3 errors."""
     rec = activations.run(mp=mp, out=out)
-    inv = {v: consistency.run(mp=mp, variant=v) for v in ("feed_a", "invert")}
+    inv = {v: consistency.run(mp=mp, variant=v) for v in consistency.VARIANTS}
     return {"a_above_one_pct": {m: round(100 * v, 1) for m, v in rec["clip"]["above_one"].items()},
             "range_targets": rec["range_targets"],
             "emg_mean_agreement": rec["mean_agreement"],

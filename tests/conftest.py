@@ -20,13 +20,10 @@ _OWNER = "JAXGAIT_TEST_JIT_CACHE" not in os.environ
 if _OWNER:
     os.environ["JAXGAIT_TEST_JIT_CACHE"] = tempfile.mkdtemp(prefix="jaxgait-test-jit-cache-")
 _CACHE = os.environ["JAXGAIT_TEST_JIT_CACHE"]
+# JAX reads these at its import, which comes after this file (no plugin imports jax first), so
+# they set the cache for this process, the xdist workers and the subprocesses alike.
 os.environ["JAX_COMPILATION_CACHE_DIR"] = _CACHE
 os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.5"
-
-import jax  # noqa: E402  (after the environment, so subprocesses and this process agree)
-
-jax.config.update("jax_compilation_cache_dir", _CACHE)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
 def pytest_unconfigure(config):
