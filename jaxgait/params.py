@@ -496,6 +496,18 @@ class SimParams:
     robust_dpitch: float = 0.02
     #: How the K costs of a genome are reduced: "max" (worst case) or "mean".
     robust_reduce: str = "max"
+    #: Where the K - 1 perturbed samples lie [not in paper]: "golden" (default; the
+    #: low-discrepancy spread over the speed × pitch box above, no push) or "axes": first the
+    #: ends of each axis, one perturbation at a time, in the order speed +dv, -dv, pitch +dθ,
+    #: -dθ, push +F, -F (the pushes only with robust_push > 0), which are the perturbations of
+    #: the robustness test of issue 10 §5 when dv = 0.1, dθ = 0.05, F = 50 N; further samples
+    #: from the golden spread. SCONE likewise optimizes over the perturbations it is judged on.
+    robust_design: str = "golden"
+    #: The push of the "axes" design: a horizontal force ±robust_push (N) on the trunk COM from
+    #: robust_push_t0 (s) for robust_push_duration (s), like ``evaluate --push``. 0 = no push samples.
+    robust_push: float = 0.0
+    robust_push_t0: float = 5.0
+    robust_push_duration: float = 0.2
     #: Perturbation test [not in paper] (issue 10 §5, ``evaluate --push N,T0,DURATION``): a
     #: horizontal force ``push_force`` (N, + forward) on the trunk COM from ``push_t0`` (s) for
     #: ``push_duration`` (s). 0 N = off.

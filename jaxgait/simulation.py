@@ -183,11 +183,14 @@ def sensors_of(st: Statics, state: SimState, qvel, f_se, load, pos) -> Sensors:
                    speed_error=qvel[0] - st.speed, d_stance=d_stance, t=state.t)
 
 
-def _push_force(st: Statics, state: SimState):
-    """(9,) generalized force of SimParams.push_* (a horizontal force on the trunk COM)."""
+def _push_force(st: Statics, state: SimState, push=None):
+    """(9,) generalized force of a horizontal force on the trunk COM: ``push`` = (3,) (F (N),
+    t0 (s), duration (s)), traced (a robust sample's, SimParams.robust_push), or None for
+    SimParams.push_*."""
     sp = st.sp
-    on = (state.t >= sp.push_t0) & (state.t < sp.push_t0 + sp.push_duration)
-    f = jnp.where(on, sp.push_force, 0.0)
+    force, t0, dur = (sp.push_force, sp.push_t0, sp.push_duration) if push is None else push
+    on = (state.t >= t0) & (state.t < t0 + dur)
+    f = jnp.where(on, force, 0.0)
     # the trunk COM is c_hat above the hip on the trunk axis: x = root_x + c sin(pitch)
     c = st.geom.c_hat
     return jnp.zeros(9, state.qpos.dtype).at[0].set(f).at[2].set(f * c * jnp.cos(state.qpos[2]))
@@ -233,10 +236,12 @@ def _implicit_solve(st: Statics, M, D, qfrc_smooth, qpos, qvel):
     return qpos + st.dt * qvel_new, qvel_new
 
 
-def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState):
+def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, push=None):
     """One step of one individual; returns (new state, grf (4, 2)) (the MJX data is not carried).
 
     params: the controller's parameter dict (:meth:`ControllerSpec.param_dict` of the genome).
+    push: None (SimParams.push_*) or a traced (3,) (F, t0, duration) of a horizontal push on the
+    trunk COM (:func:`_push_force`).
     """
     ctrl = st.controller
     qpos, qvel = state.qpos, state.qvel
@@ -258,7 +263,7 @@ def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState):
                      jnp.sum((tau_lim / 100.0) ** 2)])
     q_mus = jnp.zeros(9, qpos.dtype).at[3:6].set(tau_legs[0]).at[6:9].set(tau_legs[1])
     tau_sq = state.tau_sq + st.dt * jnp.stack([jnp.sum(tau_res ** 2), jnp.sum(tau_legs ** 2)])
-    q_push = _push_force(st, state) if st.sp.push_force else 0.0
+    q_push = _push_force(st, state, push) if (push is not None or st.sp.push_force) else 0.0
     qfrc = q_ext + q_mus + q_push
     if st.sp.integrator == "mjx_euler":
         data = _mjx_step(mx, data.replace(qpos=qpos, qvel=qvel, qfrc_applied=qfrc))
@@ -470,7 +475,8 @@ def _summarize(st: Statics, state: SimState, trajectory) -> Summary:
 
 
 def rollout_one(st: Statics, mx, data0, genome, tables: Tables, q0_legs, qd0_legs, speed,
-                n_steps: int, record: bool = False, dpitch=0.0, early_exit: bool = False) -> Summary:
+                n_steps: int, record: bool = False, dpitch=0.0, early_exit: bool = False,
+                push=None) -> Summary:
     """Simulate one individual for ``n_steps`` steps (pure; vmap it over genomes).
 
     genome: (genome_dim,) the controller's genes (:meth:`ControllerSpec.param_dict`).
@@ -479,12 +485,14 @@ def rollout_one(st: Statics, mx, data0, genome, tables: Tables, q0_legs, qd0_leg
     of the batch has fallen or t_f is reached. The result is the same as without it (a fallen
     individual is frozen), but the loop is not reverse-differentiable: the gradient path uses
     the plain scan.
+    push: None (SimParams.push_*) or a (3,) (F, t0, duration) push of this rollout (the robust
+    samples', SimParams.robust_push).
     """
     params = st.spec.param_dict(genome)
     state = initial_state(st, params, tables, q0_legs, qd0_legs, speed, dpitch)
 
     def one(carry, _):
-        state, grf = step(st, mx, data0, params, tables, carry)
+        state, grf = step(st, mx, data0, params, tables, carry, push)
         return state, grf
 
     if not record:
@@ -565,6 +573,12 @@ class Simulator:
             raise ValueError(f"t_final must be > 0, got {sim_params.t_final}")
         if not (0 < sim_params.dt <= 0.01):
             raise ValueError(f"dt must be in (0, 0.01] s, got {sim_params.dt}")
+        for name, allowed in (("integrator", ("implicit", "mjx_euler")), ("robust_reduce", ("max", "mean")),
+                              ("robust_design", ("golden", "axes"))):
+            if getattr(sim_params, name) not in allowed:
+                raise ValueError(f"sim.{name} must be one of {', '.join(allowed)}, got {getattr(sim_params, name)!r}")
+        if sim_params.robust_push and not (sim_params.robust_push_t0 >= 0 and sim_params.robust_push_duration > 0):
+            raise ValueError("sim.robust_push_t0 must be >= 0 s and sim.robust_push_duration > 0 s")
         spec = as_spec(controller)
         spec.check()
         if muscle_params is None:
@@ -607,26 +621,42 @@ class Simulator:
         self._cost = jax.jit(functools.partial(self._cost_impl, early_exit=True))
 
     # pure implementations (jitted in __init__) --------------------------------------------
-    def _rollout(self, genome, speed_factor=1.0, dpitch=0.0, record=False, early_exit=False):
+    def _rollout(self, genome, speed_factor=1.0, dpitch=0.0, record=False, early_exit=False, push=None):
         v0 = jnp.asarray(self.gait.speed, self.dtype) * speed_factor
         return rollout_one(self.statics, self.mx, self.data0, genome, self.tables, self._q0,
-                           self._qd0, v0, self.n_steps, record, dpitch, early_exit)
+                           self._qd0, v0, self.n_steps, record, dpitch, early_exit, push)
 
     def _evaluate_impl(self, s_batch, record=False, speed_factor=1.0, dpitch=0.0):
         f = lambda s: self._rollout(s, speed_factor, dpitch, record, early_exit=not record)
         return jax.vmap(f)(s_batch.astype(self.dtype))
 
     def _perturbations(self):
-        """(K,) speed factors and (K,) pitch offsets of SimParams.robust_samples; index 0 nominal,
-        the others on a deterministic low-discrepancy (golden-angle) spread over the box."""
+        """(K,) speed factors, (K,) pitch offsets and (K, 3) pushes (F, t0, duration) of
+        SimParams.robust_samples (``robust_design``); index 0 nominal. "golden": the others on a
+        deterministic low-discrepancy (golden-angle) spread over the speed × pitch box, no push;
+        "axes": first one perturbation at a time at the ends of its axis, then the spread."""
         sp = self.sim_params
         K = max(int(sp.robust_samples), 1)
-        k = np.arange(1, K)
+        axes = []
+        if sp.robust_design == "axes":
+            axes = [(1 + sp.robust_dv, 0, 0), (1 - sp.robust_dv, 0, 0), (1, sp.robust_dpitch, 0),
+                    (1, -sp.robust_dpitch, 0)]
+            if sp.robust_push:
+                axes += [(1, 0, sp.robust_push), (1, 0, -sp.robust_push)]
+        axes = axes[:K - 1]
+        k = np.arange(1, K - len(axes))
         u = 2.0 * np.mod(k * 0.6180339887, 1.0) - 1.0
         w = 2.0 * np.mod(k * 0.7548776662 + 0.5, 1.0) - 1.0
-        fv = np.concatenate([[1.0], 1.0 + sp.robust_dv * u])
-        dp = np.concatenate([[0.0], sp.robust_dpitch * w])
-        return jnp.asarray(fv, self.dtype), jnp.asarray(dp, self.dtype)
+        fv = np.concatenate([[1.0], [a[0] for a in axes], 1.0 + sp.robust_dv * u])
+        dp = np.concatenate([[0.0], [a[1] for a in axes], sp.robust_dpitch * w])
+        force = np.zeros(K)
+        force[1:1 + len(axes)] = [a[2] for a in axes]
+        push = np.stack([force, np.full(K, sp.robust_push_t0), np.full(K, sp.robust_push_duration)], axis=1)
+        return (jnp.asarray(fv, self.dtype), jnp.asarray(dp, self.dtype), jnp.asarray(push, self.dtype))
+
+    @property
+    def _robust_pushes(self) -> bool:
+        return self.sim_params.robust_design == "axes" and bool(self.sim_params.robust_push)
 
     def _cost_impl(self, s_batch, early_exit=False):
         s_batch = s_batch.astype(self.dtype)
@@ -635,10 +665,12 @@ class Simulator:
             return cost_fn(out, self.l_dist, self.cost_params)
         # Robustness (SimParams.robust_samples): vmap over individual × perturbation, reduce per
         # individual.
-        fv, dp = self._perturbations()
-        f_k = jax.vmap(lambda s, fvk, dpk: self._rollout(s, fvk, dpk, early_exit=early_exit),
-                       in_axes=(None, 0, 0))
-        out = jax.vmap(lambda s: f_k(s, fv, dp))(s_batch)        # leading (P, K)
+        fv, dp, push = self._perturbations()
+        if not self._robust_pushes:
+            push = None                              # SimParams.push_* (static) for every sample
+        f_k = jax.vmap(lambda s, fvk, dpk, pk: self._rollout(s, fvk, dpk, early_exit=early_exit, push=pk),
+                       in_axes=(None, 0, 0, None if push is None else 0))
+        out = jax.vmap(lambda s: f_k(s, fv, dp, push))(s_batch)        # leading (P, K)
         c = cost_fn(out, self.l_dist, self.cost_params)
         return jnp.max(c, axis=1) if self.sim_params.robust_reduce == "max" else jnp.mean(c, axis=1)
 

@@ -338,3 +338,29 @@ def test_refine_keeps_the_best_and_respects_the_box():
     r = refine.refine(kink, np.array([0.0, 0.0]), -1.0, 1.0, steps=3, lr=0.1)
     np.testing.assert_array_equal(r.s_best, [0.0, 0.0])
     np.testing.assert_array_equal(r.history, 0.0)
+
+
+def test_robust_axes_design_is_the_perturbation_test_and_its_pushes_reach_their_samples():
+    """SimParams.robust_design = "axes": samples 1-6 are the six perturbations of the
+    robustness test, one at a time (speed ±dv, pitch ±dθ, push ±F), sample 7 a combined one
+    from the golden spread without push; and a traced per-sample push moves the body exactly as
+    the static ``SimParams.push_*`` of ``evaluate --push`` does (and does move it)."""
+    F, t0, dur = 400.0, 0.05, 0.1
+    sp = SimParams(t_final=0.2, robust_samples=8, robust_design="axes", robust_dv=0.1,
+                   robust_dpitch=0.05, robust_push=F, robust_push_t0=t0, robust_push_duration=dur)
+    sim = S.Simulator(sim_params=sp)
+    fv, dp, push = (np.asarray(x, np.float64) for x in sim._perturbations())
+    np.testing.assert_allclose(fv[:7], [1, 1.1, 0.9, 1, 1, 1, 1], atol=1e-6)
+    np.testing.assert_allclose(dp[:7], [0, 0, 0, 0.05, -0.05, 0, 0], atol=1e-7)
+    np.testing.assert_allclose(push[:, 0], [0, 0, 0, 0, 0, F, -F, 0])
+    np.testing.assert_allclose(push[:, 1:], np.tile([t0, dur], (8, 1)), rtol=1e-6)
+    assert 0.9 <= fv[7] <= 1.1 and abs(dp[7]) <= 0.05 and (fv[7], dp[7]) != (1.0, 0.0)
+
+    genome = jnp.asarray(PAPER_S)
+    traced = jax.jit(lambda p: sim._rollout(genome, push=p).x_final)
+    x_push, x_none = float(traced(jnp.asarray(push[5], sim.dtype))), float(traced(jnp.zeros(3, sim.dtype)))
+    static = S.Simulator(sim_params=SimParams(t_final=0.2, push_force=F, push_t0=t0, push_duration=dur))
+    x_static = float(static.evaluate(genome[None]).x_final[0])
+    assert abs(x_push - x_static) < 1e-5, (x_push, x_static)
+    # 400 N for 0.1 s on ~75 kg: Δv ≈ 0.5 m/s, ≥ 1 cm more trunk travel by 0.2 s
+    assert x_push - x_none > 0.01, (x_push, x_none)
