@@ -75,16 +75,30 @@ def make_bare(mj_model, n_steps: int):
     return jax.jit(jax.vmap(one)), d0
 
 
-def bench(batches, n_steps: int, repeats: int, dt: float, seed: int = 0, preset: str | None = None):
+def _simulator(n_steps: int, dt: float, preset: str | None, substeps: int = 1):
+    import math
+
     from jaxgait import simulation as S
     from jaxgait.params import SimParams
 
+    # recording interval and early-exit chunk: multiples of the sub-step count (unused here: no record)
+    over = {"substeps": substeps, "decimation": math.lcm(10, substeps), "chunk": math.lcm(400, substeps)}
     if preset is None:
-        sim = S.Simulator(sim_params=SimParams(t_final=n_steps * dt, dt=dt))
-    else:
-        from jaxgait.config import build_config
-        from jaxgait.evaluate import build_simulator
-        sim = build_simulator(build_config(preset=preset, overrides={"dt": dt}), None, t_final=n_steps * dt)
+        return S.Simulator(sim_params=SimParams(t_final=n_steps * dt, dt=dt, **over))
+    from jaxgait.config import build_config
+    from jaxgait.evaluate import build_simulator
+    return build_simulator(build_config(preset=preset, overrides={"dt": dt}), None, t_final=n_steps * dt,
+                           sim_overrides=over)
+
+
+def bench(batches, n_steps: int, repeats: int, dt: float, seed: int = 0, preset: str | None = None,
+          substeps=(1,)):
+    """One row per batch size and ``SimParams.substeps`` value (multi-rate stepping: MJX once
+    per that many steps), all against the same bare ``mjx.step``."""
+    from jaxgait import simulation as S
+
+    sims = {n: _simulator(n_steps, dt, preset, n) for n in substeps}
+    sim = sims[substeps[0]]
     assert sim.n_steps == n_steps
     dev = jax.devices()[0]
     bare_fn, d0 = make_bare(sim.mj_model, n_steps)
@@ -100,25 +114,27 @@ def bench(batches, n_steps: int, repeats: int, dt: float, seed: int = 0, preset:
         s = g[None] * rng.uniform(0.8, 1.2, (P, g.size)).astype(np.float32)
         s = jax.device_put(jnp.asarray(s), dev)
         q = jax.device_put(jnp.zeros((P, 9), jnp.float32), dev)   # standing, legs straight
-        full_first, full_t = _best(lambda x: sim.evaluate(x).x_final, s, repeats)
         bare_first, bare_t = _best(bare_fn, q, repeats)
-        full = P * n_steps / full_t
         bare = P * n_steps / bare_t
-        row = {
-            "batch": P, "full_steps_per_s": full, "bare_mjx_steps_per_s": bare, "ratio": full / bare,
-            "device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}", "horizon": n_steps,
-            "dt_s": dt, "full_s": full_t, "bare_s": bare_t, "full_compile_s": full_first - full_t,
-            "bare_compile_s": bare_first - bare_t, "repeats": repeats,
-            "state_bytes_per_individual": state_bytes, "mjx_data_bytes_per_individual": data_bytes,
-        }
-        try:
-            stats = dev.memory_stats()
-        except Exception:  # noqa: BLE001 - CPU backends may not implement it
-            stats = None
-        if stats and "peak_bytes_in_use" in stats:
-            row["peak_device_bytes"] = int(stats["peak_bytes_in_use"])
-            row["peak_device_bytes_per_individual"] = stats["peak_bytes_in_use"] / P
-        rows.append(row)
+        for n, sim_n in sims.items():
+            full_first, full_t = _best(lambda x: sim_n.evaluate(x).x_final, s, repeats)
+            full = P * n_steps / full_t
+            row = {
+                "batch": P, "substeps": n, "full_steps_per_s": full, "bare_mjx_steps_per_s": bare,
+                "ratio": full / bare, "device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}",
+                "horizon": n_steps, "dt_s": dt, "full_s": full_t, "bare_s": bare_t,
+                "full_compile_s": full_first - full_t, "bare_compile_s": bare_first - bare_t,
+                "repeats": repeats, "state_bytes_per_individual": state_bytes,
+                "mjx_data_bytes_per_individual": data_bytes,
+            }
+            try:
+                stats = dev.memory_stats()
+            except Exception:  # noqa: BLE001 - CPU backends may not implement it
+                stats = None
+            if stats and "peak_bytes_in_use" in stats:
+                row["peak_device_bytes"] = int(stats["peak_bytes_in_use"])
+                row["peak_device_bytes_per_individual"] = stats["peak_bytes_in_use"] / P
+            rows.append(row)
     return rows
 
 
@@ -132,6 +148,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, help="timed repeats after compilation (best of)")
     ap.add_argument("--dt", type=float, default=1e-3)
     ap.add_argument("--preset", default=None, help="config preset (controller, muscles); default: Simulator()")
+    ap.add_argument("--substeps", type=int, nargs="+", default=[1],
+                    help="SimParams.substeps values to time side by side (multi-rate stepping)")
     args = ap.parse_args(argv)
     if args.preset is not None:
         from jaxgait.config import PRESETS
@@ -150,7 +168,7 @@ def main(argv=None):
     steps = args.steps or steps
     repeats = args.repeats or repeats
 
-    rows = bench(batches, steps, repeats, args.dt, preset=args.preset)
+    rows = bench(batches, steps, repeats, args.dt, preset=args.preset, substeps=tuple(args.substeps))
     if args.json:
         for r in rows:
             print(json.dumps(r))
@@ -158,11 +176,12 @@ def main(argv=None):
     dev = rows[0]["device"]
     print(f"# rollout benchmark: {dev} ({machine_name()}, {jax.local_device_count()} device(s)), "
           f"{steps} steps of {args.dt * 1e3:g} ms, best of {repeats}, jax {jax.__version__}")
-    print("| batch | full steps/s | bare mjx.step steps/s | ratio full/bare | full s | bare s | compile full / bare s |")
-    print("|---:|---:|---:|---:|---:|---:|---:|")
+    print("| batch | substeps | full steps/s | bare mjx.step steps/s | ratio full/bare | full s | bare s | compile full / bare s |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
-        print(f"| {r['batch']} | {r['full_steps_per_s']:.3g} | {r['bare_mjx_steps_per_s']:.3g} | {r['ratio']:.2f} "
-              f"| {r['full_s']:.3f} | {r['bare_s']:.3f} | {r['full_compile_s']:.0f} / {r['bare_compile_s']:.0f} |")
+        print(f"| {r['batch']} | {r['substeps']} | {r['full_steps_per_s']:.3g} | {r['bare_mjx_steps_per_s']:.3g} "
+              f"| {r['ratio']:.2f} | {r['full_s']:.3f} | {r['bare_s']:.3f} "
+              f"| {r['full_compile_s']:.0f} / {r['bare_compile_s']:.0f} |")
     r = rows[0]
     print(f"memory per individual: SimState {r['state_bytes_per_individual']} B + MJX Data "
           f"{r['mjx_data_bytes_per_individual']} B = "

@@ -479,6 +479,15 @@ class SimParams:
     #: contact and joint-limit forces; "mjx_euler": plain mjx.step (explicit in those forces;
     #: needs dt ≲ 0.2 ms with the [GH10] contact damping).
     integrator: str = "implicit"
+    #: Multi-rate stepping [not in paper] (issue 12 §2): the rigid-body terms that MJX computes
+    #: (the mass matrix M(q) and the bias forces b(q, q̇) = Coriolis, centrifugal and gravity
+    #: minus passive) are evaluated once per body step of ``substeps`` × dt and held over its
+    #: sub-steps, while everything stiff (contact, tendon/CE, activation, the controller and the
+    #: linearly implicit solve with (M - dt D)) runs at every sub-step of dt. 1 = MJX at every
+    #: step (the default; saved runs re-simulate as they were trained). Only with the "implicit"
+    #: integrator; t_final / dt, ``decimation`` and ``chunk`` must be multiples of it.
+    #: docs/simulation.md has its convergence test.
+    substeps: int = 1
     #: Record every ``decimation`` steps when a trajectory is requested.
     decimation: int = 10
     #: Fall detection: trunk COM below this fraction of its initial height.

@@ -236,12 +236,14 @@ def _implicit_solve(st: Statics, M, D, qfrc_smooth, qpos, qvel):
     return qpos + st.dt * qvel_new, qvel_new
 
 
-def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, push=None):
+def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, push=None, rigid=None):
     """One step of one individual; returns (new state, grf (4, 2)) (the MJX data is not carried).
 
     params: the controller's parameter dict (:meth:`ControllerSpec.param_dict` of the genome).
     push: None (SimParams.push_*) or a traced (3,) (F, t0, duration) of a horizontal push on the
     trunk COM (:func:`_push_force`).
+    rigid: None (MJX evaluates M and the bias forces at this state) or (M (9, 9), b (9,)) held
+    from the start of a multi-rate body step (:func:`body_step`).
     """
     ctrl = st.controller
     qpos, qvel = state.qpos, state.qvel
@@ -268,9 +270,12 @@ def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, p
     if st.sp.integrator == "mjx_euler":
         data = _mjx_step(mx, data.replace(qpos=qpos, qvel=qvel, qfrc_applied=qfrc))
         qpos_new, qvel_new = data.qpos, data.qvel
-    else:
+    elif rigid is None:
         M, qfrc_smooth = _mjx_dynamics(mx, data, qpos, qvel, qfrc)
         qpos_new, qvel_new = _implicit_solve(st, M, D, qfrc_smooth, qpos, qvel)
+    else:
+        M, b = rigid
+        qpos_new, qvel_new = _implicit_solve(st, M, D, qfrc - b, qpos, qvel)
 
     act = muscles.activation_step(state.act, u, st.dt, st.ap)
     l_ce = jax.vmap(lambda l, lm, a: ce_step(l, lm, a, st.dt, st.mp))(state.l_ce, l_mtc, act)
@@ -290,6 +295,27 @@ def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, p
         tau_sq=tau_sq, pen_sum=state.pen_sum + st.dt * pen,
     )
     return _safety(st, state, new, com, grf)
+
+
+def rigid_terms(mx, data, qpos, qvel):
+    """M(q) (9, 9) and b(q, q̇) = qfrc_bias - qfrc_passive (9,) from MJX (:func:`_mjx_dynamics`
+    with no applied force), so that qfrc_smooth = qfrc_applied - b."""
+    M, f = _mjx_dynamics(mx, data, qpos, qvel, jnp.zeros_like(qpos))
+    return M, -f
+
+
+def body_step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, push=None):
+    """``SimParams.substeps`` = N steps of dt that share M and b from one MJX evaluation at the
+    start (multi-rate stepping): contact, muscles, controller, the implicit matrix D and the
+    solve (M - dt D) q̈ = Q - b run at every sub-step; M and b are those of the body step's first
+    state. Returns (state after N sub-steps, grf (4, 2) of the last). N = 1 is :func:`step`."""
+    n = int(st.sp.substeps)
+    if n == 1:
+        return step(st, mx, data, params, tables, state, push)
+    rigid = rigid_terms(mx, data, state.qpos, state.qvel)
+    state, grfs = jax.lax.scan(lambda s, _: step(st, mx, data, params, tables, s, push, rigid),
+                               state, None, length=n)
+    return state, grfs[-1]
 
 
 def foot_events(st: Statics, state: SimState, load):
@@ -490,20 +516,21 @@ def rollout_one(st: Statics, mx, data0, genome, tables: Tables, q0_legs, qd0_leg
     """
     params = st.spec.param_dict(genome)
     state = initial_state(st, params, tables, q0_legs, qd0_legs, speed, dpitch)
+    n = int(st.sp.substeps)                 # steps per body step (multi-rate; 1 = every step)
 
     def one(carry, _):
-        state, grf = step(st, mx, data0, params, tables, carry, push)
+        state, grf = body_step(st, mx, data0, params, tables, carry, push)
         return state, grf
 
     if not record:
         if early_exit:
-            state = _chunked(one, state, n_steps, st.sp.chunk)
+            state = _chunked(one, state, n_steps // n, st.sp.chunk // n)
         else:
-            state, _ = jax.lax.scan(one, state, None, length=n_steps)
+            state, _ = jax.lax.scan(one, state, None, length=n_steps // n)
         return _summarize(st, state, None)
 
-    dec = st.sp.decimation
-    n_rec = n_steps // dec
+    dec = st.sp.decimation // n
+    n_rec = n_steps // (dec * n)
 
     def outer(state, _):
         state, grfs = jax.lax.scan(one, state, None, length=dec)
@@ -548,6 +575,20 @@ def as_spec(controller) -> ControllerSpec:
     raise TypeError(f"controller must be a ControllerSpec, ControllerParams or dict, got {type(controller).__name__}")
 
 
+def _check_substeps(sp: SimParams):
+    n = sp.substeps
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"sim.substeps must be an integer >= 1, got {n!r}")
+    if n == 1:
+        return
+    if sp.integrator != "implicit":
+        raise ValueError(f"sim.substeps = {n} needs the \"implicit\" integrator, got {sp.integrator!r}")
+    n_steps = int(round(sp.t_final / sp.dt))
+    for name, v in (("t_final / dt", n_steps), ("decimation", sp.decimation), ("chunk", sp.chunk)):
+        if v % n:
+            raise ValueError(f"sim.substeps = {n} must divide {name} = {v}")
+
+
 class Simulator:
     """The batched, jitted, differentiable simulator (one MJX model, one gait, one controller).
 
@@ -579,6 +620,7 @@ class Simulator:
                 raise ValueError(f"sim.{name} must be one of {', '.join(allowed)}, got {getattr(sim_params, name)!r}")
         if sim_params.robust_push and not (sim_params.robust_push_t0 >= 0 and sim_params.robust_push_duration > 0):
             raise ValueError("sim.robust_push_t0 must be >= 0 s and sim.robust_push_duration > 0 s")
+        _check_substeps(sim_params)
         spec = as_spec(controller)
         spec.check()
         if muscle_params is None:

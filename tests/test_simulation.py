@@ -364,3 +364,38 @@ def test_robust_axes_design_is_the_perturbation_test_and_its_pushes_reach_their_
     assert abs(x_push - x_static) < 1e-5, (x_push, x_static)
     # 400 N for 0.1 s on ~75 kg: Δv ≈ 0.5 m/s, ≥ 1 cm more trunk travel by 0.2 s
     assert x_push - x_none > 0.01, (x_push, x_none)
+
+
+def test_multirate_body_step_holds_the_rigid_terms_to_first_order():
+    """Multi-rate stepping (SimParams.substeps = N, :func:`simulation.body_step`): M and the
+    bias forces b are taken once at the start of a body step and held over its N sub-steps.
+    (i) ``rigid_terms`` is the split of MJX's dynamics: a step with (M, b) of its own state
+    equals the plain step; (ii) holding them is a first-order hold, so the velocity error after
+    N sub-steps against N plain steps grows like Σ_k k dt² = N (N - 1) / 2 · dt²: six times
+    larger for N = 4 than for N = 2 (float64, dt = 1 ms, in double stance); and it is small
+    beside the velocity change itself, yet not zero (the terms really are held)."""
+    with jax.enable_x64(True):
+        sim = simulator(0.1, 2.5e-4, float64=True)
+        st, p = sim.statics, sim.statics.spec.param_dict(jnp.asarray(PAPER_S, jnp.float64))
+        one = jax.jit(lambda s: S.step(st, sim.mx, sim.data0, p, sim.tables, s)[0])
+        s0 = initial(sim, PAPER_S)
+        for _ in range(120):                            # 30 ms into the gait: moving, both feet down
+            s0 = one(s0)
+        held = jax.jit(lambda s: S.step(st, sim.mx, sim.data0, p, sim.tables, s, None,
+                                        S.rigid_terms(sim.mx, sim.data0, s.qpos, s.qvel))[0])(s0)
+        plain = one(s0)
+        np.testing.assert_allclose(held.qvel, plain.qvel, rtol=0, atol=1e-11)
+
+        def multi(n):
+            stn = dataclasses.replace(st, sp=dataclasses.replace(st.sp, substeps=n))
+            return jax.jit(lambda s: S.body_step(stn, sim.mx, sim.data0, p, sim.tables, s)[0])(s0)
+
+        errs, change = {}, None
+        for n in (2, 4):
+            ref = s0
+            for _ in range(n):
+                ref = one(ref)
+            errs[n] = float(jnp.max(jnp.abs(multi(n).qvel - ref.qvel)))
+            change = float(jnp.max(jnp.abs(ref.qvel - s0.qvel)))
+        assert 0 < errs[4] < 1e-2 * change, (errs, change)
+        assert 3.0 < errs[4] / errs[2] < 12.0, errs

@@ -1,0 +1,91 @@
+"""Seconds per search generation with multi-rate stepping (issue 12 §2-3), side by side with
+bare ``mjx.step`` in one process.
+
+A generation's evaluation is :meth:`Simulator.cost` of a population (ask and tell are
+negligible beside it): the population is the default preset's committed walker
+(``experiments/results/cpu_reflex_default``, or ``--run``) with every gene × (1 + 0.01 N(0, 1)),
+so that, as in a converged search, most individuals walk the whole horizon and the early exit
+does not shorten the generation (the median and largest cost show it: a fall costs far more
+than a walk). For each (population, ``SimParams.substeps``) the script reports the
+compile-and-first-run time, the best of ``--repeats`` timed generations and the bare
+``mjx.step`` rate at the same batch (steps of dt).
+
+    python experiments/gpu_multirate.py --sizes 1024 4096 16384 --substeps 1 4 [--t-final 10] [--out FILE]
+
+``--pairs P:N ...`` times only the listed (population, substeps) pairs.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "experiments"))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def bare_rate(batch: int, dt: float, steps: int = 2000) -> float:
+    from gpu_bare_step import rate
+    return rate(batch, steps, dt)
+
+
+def generation(cfg, genome, P: int, substeps: int, t_final: float, repeats: int, seed: int = 0) -> dict:
+    from jaxgait.evaluate import build_simulator
+
+    over = {"substeps": substeps, "decimation": math.lcm(10, substeps), "chunk": math.lcm(400, substeps)}
+    sim = build_simulator(cfg, t_final=t_final, sim_overrides=over)
+    rng = np.random.default_rng(seed)
+    pop = jnp.asarray(genome[None] * (1 + 0.01 * rng.standard_normal((P, genome.size))), jnp.float32)
+    t0 = time.perf_counter()
+    c = np.asarray(jax.block_until_ready(sim.cost(pop)))
+    first = time.perf_counter() - t0
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(sim.cost(pop))
+        best = min(best, time.perf_counter() - t0)
+    return {"population": P, "substeps": substeps, "t_final": t_final, "dt": sim.sim_params.dt,
+            "first_s": first, "generation_s": best, "steps_per_s": P * sim.n_steps / best,
+            "cost_median": float(np.median(c)), "cost_max": float(np.max(c))}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--run", default=str(ROOT / "experiments/results/cpu_reflex_default"))
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1024, 4096])
+    ap.add_argument("--substeps", type=int, nargs="+", default=[1, 4])
+    ap.add_argument("--pairs", nargs="*", help="P:N pairs instead of sizes × substeps")
+    ap.add_argument("--t-final", type=float, default=10.0)
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--out", help="write the JSON here as well")
+    args = ap.parse_args(argv)
+
+    from jaxgait.evaluate import read_result
+
+    _, genome, cfg = read_result(args.run)
+    pairs = ([tuple(int(x) for x in p.split(":")) for p in args.pairs] if args.pairs
+             else [(P, n) for P in args.sizes for n in args.substeps])
+    out = {"device": str(jax.devices()[0]), "jax": jax.__version__, "run": args.run, "rows": [], "bare": {}}
+    for P, n in pairs:
+        if P not in out["bare"]:
+            out["bare"][P] = bare_rate(P, cfg.dt)
+        row = generation(cfg, genome, P, n, args.t_final, args.repeats)
+        row["bare_mjx_steps_per_s"] = out["bare"][P]
+        row["bare_generation_s"] = P * round(args.t_final / cfg.dt) / out["bare"][P]
+        row["ratio_vs_bare"] = row["steps_per_s"] / out["bare"][P]
+        out["rows"].append(row)
+        print(json.dumps(row), flush=True)
+        if args.out:
+            Path(args.out).write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
