@@ -1,9 +1,16 @@
 #!/usr/bin/env bash
 # Re-simulate a run for 30 s, nominal and perturbed (issue 10 §5), and write its animation.
 # Usage: bash experiments/robustness.sh RUN_DIR      (writes RUN_DIR/evaluate_*.json, RUN_DIR/anim/)
+#        REPLICAS=16 bash experiments/robustness.sh RUN_DIR
+#            also 16 round-off-jittered copies per perturbation (evaluate --replicas, their fall
+#            times under "replicas"; docs/results.md §0.5), into RUN_DIR/evaluate_*_r16.json,
+#            no animation
 set -u
 d=$1
-ev() { name=$1; shift; python -m jaxgait.evaluate "$d" --seconds 30 "$@" > "$d/evaluate_$name.json" 2> "$d/evaluate_$name.err"; echo "$name rc=$?"; }
+k=${REPLICAS:-0}
+suffix=""; extra=()
+if [ "$k" != 0 ]; then suffix="_r$k"; extra=(--replicas "$k"); fi
+ev() { name=$1$suffix; shift; python -m jaxgait.evaluate "$d" --seconds 30 "${extra[@]}" "$@" > "$d/evaluate_$name.json" 2> "$d/evaluate_$name.err"; echo "$name rc=$?"; }
 ev 30s
 ev 30s_speed+10 --init-speed-factor 1.1
 ev 30s_speed-10 --init-speed-factor 0.9
@@ -11,4 +18,5 @@ ev 30s_pitch+0.05 --init-dpitch 0.05
 ev 30s_pitch-0.05 --init-dpitch -0.05
 ev 30s_push50N --push=50,5.0,0.2
 ev 30s_push-50N --push=-50,5.0,0.2
+[ "$k" != 0 ] && exit 0
 python -m jaxgait.evaluate "$d" --seconds 6 --animate --frame 3.0 --out-dir "$d/anim" > /dev/null 2> "$d/anim.err"; echo "anim rc=$?"

@@ -26,7 +26,11 @@ seconds (default: the config's t_final) and prints one JSON object (the keys of
   (``joint_angle_phase_shift_pct``);
 * ``emg_agreement``       EMG on/off agreement of the stride-averaged right-leg activations
   (:func:`jaxgait.activations.agreement_scores`), per muscle in ``emg_agreement_per_muscle``;
-* ``push``, ``init_speed_factor``, ``init_dpitch_rad``  the perturbations of this run.
+* ``push``, ``init_speed_factor``, ``init_dpitch_rad``  the perturbations of this run;
+* ``replicas`` (with ``--replicas K``): the fall times of K more rollouts of the same genome,
+  each gene × (1 + 1e-6 z), z ~ N(0, 1) (seed 0), in one batch: the spread that float32
+  round-off alone gives a marginally stable gait (docs/results.md §0.5), as
+  {n, rel_jitter, fall_times_s (null: no fall), walked_full_horizon}.
 
 The stride-based metrics (:mod:`jaxgait.gaitmetrics`) are null with fewer than 2 strides.
 
@@ -289,9 +293,28 @@ def parse_push(text: str) -> dict:
     return {"push_force": force, "push_t0": t0, "push_duration": dur}
 
 
+REPLICA_JITTER = 1e-6
+
+
+def replica_fall_times(sim, genome, n: int, *, rel_jitter: float = REPLICA_JITTER, seed: int = 0,
+                       speed_factor: float = 1.0, dpitch: float = 0.0) -> dict:
+    """Fall times of ``n`` rollouts of ``genome`` (each gene × (1 + rel_jitter z), z ~ N(0, 1))
+    in one batch: how far round-off-sized differences move the fall of this gait."""
+    import jax.numpy as jnp
+
+    z = np.random.default_rng(seed).standard_normal((n, genome.size))
+    out = sim.evaluate(jnp.asarray(genome[None] * (1.0 + rel_jitter * z), jnp.float32),
+                       speed_factor=speed_factor, dpitch=dpitch)
+    fallen = np.asarray(out.fallen)
+    times = [float(t) if f else None for t, f in zip(np.asarray(out.fall_time), fallen)]
+    return {"n": n, "rel_jitter": rel_jitter, "fall_times_s": times,
+            "walked_full_horizon": int((~fallen).sum())}
+
+
 def evaluate_result(out_dir, seconds: float | None = None, *, push: dict | None = None,
-                    speed_factor: float = 1.0, dpitch: float = 0.0):
-    """Re-simulate the best genome of a run directory: (metrics, simulator, recorded Summary)."""
+                    speed_factor: float = 1.0, dpitch: float = 0.0, replicas: int = 0):
+    """Re-simulate the best genome of a run directory: (metrics, simulator, recorded Summary).
+    ``replicas``: also :func:`replica_fall_times` of that many jittered copies."""
     import jax.numpy as jnp
 
     _, s, cfg = read_result(out_dir)
@@ -309,6 +332,8 @@ def evaluate_result(out_dir, seconds: float | None = None, *, push: dict | None 
                                                    "t0_s": push["push_t0"],
                                                    "duration_s": push["push_duration"]},
                     "init_speed_factor": speed_factor, "init_dpitch_rad": dpitch})
+    if replicas:
+        metrics["replicas"] = replica_fall_times(sim, s, replicas, speed_factor=speed_factor, dpitch=dpitch)
     return metrics, sim, summary
 
 
@@ -327,6 +352,8 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="F", help="initial forward speed x F (default 1)")
     p.add_argument("--init-dpitch", dest="dpitch", type=float, default=0.0, metavar="RAD",
                    help="initial trunk pitch + RAD (default 0)")
+    p.add_argument("--replicas", type=int, default=0, metavar="K",
+                   help="also simulate K copies with genes x (1 + 1e-6 z) and report their fall times")
     p.add_argument("--animate", action="store_true", help="write gait.gif (side view, real time)")
     p.add_argument("--frame", type=float, default=None, metavar="T",
                    help="write gait_frame.png, the side view at T s")
@@ -343,6 +370,8 @@ def _validate(args) -> tuple[dict | None, Path]:
         raise UsageError(f"--init-speed-factor must be > 0, got {args.speed_factor}")
     if not math.isfinite(args.dpitch):
         raise UsageError(f"--init-dpitch must be a finite angle (rad), got {args.dpitch}")
+    if not 0 <= args.replicas <= 4096:
+        raise UsageError(f"--replicas must be in 0..4096, got {args.replicas}")
     push = parse_push(args.push) if args.push is not None else None
     _, _, cfg = read_result(args.out_dir)                # ValueError (one line)
     t = cfg.t_final if args.seconds is None else args.seconds
@@ -378,7 +407,8 @@ def main(argv=None) -> int:
         print(warning, file=sys.stderr)
     try:
         metrics, sim, summary = evaluate_result(args.out_dir, args.seconds, push=push,
-                                                speed_factor=args.speed_factor, dpitch=args.dpitch)
+                                                speed_factor=args.speed_factor, dpitch=args.dpitch,
+                                                replicas=args.replicas)
     except DataError as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2

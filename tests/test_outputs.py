@@ -11,6 +11,7 @@ t_f = 0.1 s) and one re-simulation feed the end-to-end checks.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import json
 import math
@@ -389,6 +390,7 @@ def saved_run(tmp_path):
     (["--init-dpitch", "inf"], "--init-dpitch"),
     (["--seconds", "-1"], "--seconds"),
     (["--frame", "5"], "--frame"),
+    (["--replicas", "-1"], "--replicas"),
 ])
 def test_evaluate_bad_options(capsys, tmp_path, saved_run, extra, needle):
     before = snapshot(tmp_path)
@@ -574,6 +576,7 @@ def test_evaluate_cli_outputs(resim, tiny, tmp_path, monkeypatch, capsys):
     cap = capsys.readouterr()
     assert seen["push"] == {"push_force": 50.0, "push_t0": 0.05, "push_duration": 0.1}
     assert seen["speed_factor"] == 0.9 and seen["dpitch"] == 0.05 and seen["seconds"] == 0.15
+    assert seen["replicas"] == 0
     printed = json.loads(cap.out.strip().splitlines()[-1])
     assert set(printed) >= set(jeval.METRIC_KEYS)
     assert {p.name for p in d.iterdir()} == {"evaluate.json", "trajectory.sto", "grf.mot",
@@ -594,3 +597,18 @@ def test_evaluate_warns_once_on_other_versions(resim, tiny, tmp_path, monkeypatc
     err = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
     assert len(err) == 1 and "jax" in err[0] and "0.0.1" in err[0]
     assert (run / "model.xml").exists()               # without --out-dir: into OUT_DIR
+
+
+def test_replicas_identical_lanes_agree_and_jitter_reaches_them(resim):
+    """``--replicas``: copies without jitter are identical lanes of one batch and fall (or not)
+    at the same time; with jitter each lane simulates its own genome (a 10 % jitter of the
+    paper's s changes the fall times of this 0.6 s run)."""
+    _, sim, _ = resim
+    s = np.asarray(sim.spec.default_genome(), np.float64)
+    import jaxgait.simulation as S
+    sim6 = S.Simulator(sim_params=dataclasses.replace(sim.sim_params, t_final=0.6), controller=sim.spec,
+                       muscle_params=sim.muscle_params, cost_params=sim.cost_params)
+    same = jeval.replica_fall_times(sim6, s, 3, rel_jitter=0.0)
+    assert same["n"] == 3 and len(set(same["fall_times_s"])) == 1, same
+    varied = jeval.replica_fall_times(sim6, s, 3, rel_jitter=0.1)
+    assert len(set(varied["fall_times_s"])) > 1, varied
