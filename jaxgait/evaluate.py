@@ -375,6 +375,10 @@ def _validate(args) -> tuple[dict | None, Path]:
     push = parse_push(args.push) if args.push is not None else None
     _, _, cfg = read_result(args.out_dir)                # ValueError (one line)
     t = cfg.t_final if args.seconds is None else args.seconds
+    try:
+        cfg.sim_params(t).check_substeps()
+    except ValueError as e:
+        raise UsageError(f"--seconds {t:g}: {e}") from None
     if args.frame is not None and not (math.isfinite(args.frame) and 0 <= args.frame <= t):
         raise UsageError(f"--frame must be a time in [0, {t:g}] s, got {args.frame}")
     if push and push["push_t0"] >= t:

@@ -527,6 +527,21 @@ class SimParams:
     #: the batch has fallen, checked every ``chunk`` steps).
     chunk: int = 400
 
+    def check_substeps(self) -> None:
+        """ValueError (one line) unless ``substeps`` is an integer >= 1 that, when > 1, goes with
+        the implicit integrator and divides t_final / dt, ``decimation`` and ``chunk``."""
+        n = self.substeps
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f"sim.substeps must be an integer >= 1, got {n!r}")
+        if n == 1:
+            return
+        if self.integrator != "implicit":
+            raise ValueError(f"sim.substeps = {n} needs the \"implicit\" integrator, got {self.integrator!r}")
+        n_steps = int(round(self.t_final / self.dt))
+        for name, v in (("t_final / dt", n_steps), ("decimation", self.decimation), ("chunk", self.chunk)):
+            if v % n:
+                raise ValueError(f"sim.substeps = {n} must divide {name} = {v}")
+
 
 @dataclass(frozen=True)
 class EventParams:

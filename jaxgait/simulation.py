@@ -575,20 +575,6 @@ def as_spec(controller) -> ControllerSpec:
     raise TypeError(f"controller must be a ControllerSpec, ControllerParams or dict, got {type(controller).__name__}")
 
 
-def _check_substeps(sp: SimParams):
-    n = sp.substeps
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ValueError(f"sim.substeps must be an integer >= 1, got {n!r}")
-    if n == 1:
-        return
-    if sp.integrator != "implicit":
-        raise ValueError(f"sim.substeps = {n} needs the \"implicit\" integrator, got {sp.integrator!r}")
-    n_steps = int(round(sp.t_final / sp.dt))
-    for name, v in (("t_final / dt", n_steps), ("decimation", sp.decimation), ("chunk", sp.chunk)):
-        if v % n:
-            raise ValueError(f"sim.substeps = {n} must divide {name} = {v}")
-
-
 class Simulator:
     """The batched, jitted, differentiable simulator (one MJX model, one gait, one controller).
 
@@ -620,7 +606,7 @@ class Simulator:
                 raise ValueError(f"sim.{name} must be one of {', '.join(allowed)}, got {getattr(sim_params, name)!r}")
         if sim_params.robust_push and not (sim_params.robust_push_t0 >= 0 and sim_params.robust_push_duration > 0):
             raise ValueError("sim.robust_push_t0 must be >= 0 s and sim.robust_push_duration > 0 s")
-        _check_substeps(sim_params)
+        sim_params.check_substeps()
         spec = as_spec(controller)
         spec.check()
         if muscle_params is None:

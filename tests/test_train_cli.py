@@ -74,6 +74,9 @@ def test_bad_flags(capsys, tmp_path, argv, needle):
     ("bad_syntax.toml", "population = = 3\n", "parse"),
     ("unknown_preset.toml", 'preset = "huge"\n', "preset"),
     ("config.yaml", "population: 3\n", "format"),
+    ("substeps.toml", "[sim]\nsubsteps = 4\n", "decimation = 10"),
+    ("substeps_tf.toml", "t_final = 1.0005\n[sim]\nsubsteps = 4\ndecimation = 20\n", "t_final / dt = 4002"),
+    ("substeps_euler.toml", "[sim]\nsubsteps = 2\nintegrator = \"mjx_euler\"\n", "implicit"),
 ])
 def test_bad_config_files(capsys, tmp_path, name, text, needle):
     cfg = tmp_path / name
