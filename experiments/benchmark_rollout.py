@@ -75,14 +75,18 @@ def make_bare(mj_model, n_steps: int):
     return jax.jit(jax.vmap(one)), d0
 
 
-def _simulator(n_steps: int, dt: float, preset: str | None, substeps: int = 1):
+def substep_overrides(substeps: int) -> dict:
+    """SimParams overrides for ``substeps``: the recording interval and the early-exit chunk
+    made multiples of it (SimParams.check)."""
     import math
+    return {"substeps": substeps, "decimation": math.lcm(10, substeps), "chunk": math.lcm(400, substeps)}
 
+
+def _simulator(n_steps: int, dt: float, preset: str | None, substeps: int = 1):
     from jaxgait import simulation as S
     from jaxgait.params import SimParams
 
-    # recording interval and early-exit chunk: multiples of the sub-step count (unused here: no record)
-    over = {"substeps": substeps, "decimation": math.lcm(10, substeps), "chunk": math.lcm(400, substeps)}
+    over = substep_overrides(substeps)
     if preset is None:
         return S.Simulator(sim_params=SimParams(t_final=n_steps * dt, dt=dt, **over))
     from jaxgait.config import build_config

@@ -40,8 +40,9 @@ def bare_rate(batch: int, dt: float, steps: int = 2000) -> float:
 def generation(cfg, genome, P: int, substeps: int, t_final: float, repeats: int, seed: int = 0) -> dict:
     from jaxgait.evaluate import build_simulator
 
-    over = {"substeps": substeps, "decimation": math.lcm(10, substeps), "chunk": math.lcm(400, substeps)}
-    sim = build_simulator(cfg, t_final=t_final, sim_overrides=over)
+    from benchmark_rollout import substep_overrides
+
+    sim = build_simulator(cfg, t_final=t_final, sim_overrides=substep_overrides(substeps))
     rng = np.random.default_rng(seed)
     pop = jnp.asarray(genome[None] * (1 + 0.01 * rng.standard_normal((P, genome.size))), jnp.float32)
     t0 = time.perf_counter()

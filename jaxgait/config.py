@@ -573,7 +573,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     try:
         cp = cfg.cost_params()
         cfg.muscle_params()
-        cfg.sim_params().check_substeps()
+        cfg.sim_params().check()
     except (TypeError, ValueError) as e:
         raise ConfigError(f"bad cost/muscle/sim parameters: {e}") from None
     for name in ("lam1", "lam2", "lam_fall", "lam_reserve", "lam_speed", "lam_effort", "lam_grf",

@@ -376,7 +376,7 @@ def _validate(args) -> tuple[dict | None, Path]:
     _, _, cfg = read_result(args.out_dir)                # ValueError (one line)
     t = cfg.t_final if args.seconds is None else args.seconds
     try:
-        cfg.sim_params(t).check_substeps()
+        cfg.sim_params(t).check()
     except ValueError as e:
         raise UsageError(f"--seconds {t:g}: {e}") from None
     if args.frame is not None and not (math.isfinite(args.frame) and 0 <= args.frame <= t):

@@ -527,9 +527,18 @@ class SimParams:
     #: the batch has fallen, checked every ``chunk`` steps).
     chunk: int = 400
 
-    def check_substeps(self) -> None:
-        """ValueError (one line) unless ``substeps`` is an integer >= 1 that, when > 1, goes with
-        the implicit integrator and divides t_final / dt, ``decimation`` and ``chunk``."""
+    def check(self) -> None:
+        """ValueError (one line) on a choice the rollout does not know (integrator,
+        robust_reduce, robust_design), a robust push without a valid window, or a ``substeps``
+        that is not an integer >= 1 or, when > 1, is not with the implicit integrator or does not
+        divide t_final / dt, ``decimation`` and ``chunk``. Called by the config's validation,
+        ``evaluate`` and the Simulator."""
+        for name, allowed in (("integrator", ("implicit", "mjx_euler")), ("robust_reduce", ("max", "mean")),
+                              ("robust_design", ("golden", "axes"))):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"sim.{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
+        if self.robust_push and not (self.robust_push_t0 >= 0 and self.robust_push_duration > 0):
+            raise ValueError("sim.robust_push_t0 must be >= 0 s and sim.robust_push_duration > 0 s")
         n = self.substeps
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ValueError(f"sim.substeps must be an integer >= 1, got {n!r}")

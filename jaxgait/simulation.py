@@ -600,13 +600,7 @@ class Simulator:
             raise ValueError(f"t_final must be > 0, got {sim_params.t_final}")
         if not (0 < sim_params.dt <= 0.01):
             raise ValueError(f"dt must be in (0, 0.01] s, got {sim_params.dt}")
-        for name, allowed in (("integrator", ("implicit", "mjx_euler")), ("robust_reduce", ("max", "mean")),
-                              ("robust_design", ("golden", "axes"))):
-            if getattr(sim_params, name) not in allowed:
-                raise ValueError(f"sim.{name} must be one of {', '.join(allowed)}, got {getattr(sim_params, name)!r}")
-        if sim_params.robust_push and not (sim_params.robust_push_t0 >= 0 and sim_params.robust_push_duration > 0):
-            raise ValueError("sim.robust_push_t0 must be >= 0 s and sim.robust_push_duration > 0 s")
-        sim_params.check_substeps()
+        sim_params.check()
         spec = as_spec(controller)
         spec.check()
         if muscle_params is None:

@@ -77,6 +77,7 @@ def test_bad_flags(capsys, tmp_path, argv, needle):
     ("substeps.toml", "[sim]\nsubsteps = 4\n", "decimation = 10"),
     ("substeps_tf.toml", "t_final = 1.0005\n[sim]\nsubsteps = 4\ndecimation = 20\n", "t_final / dt = 4002"),
     ("substeps_euler.toml", "[sim]\nsubsteps = 2\nintegrator = \"mjx_euler\"\n", "implicit"),
+    ("robust_design.toml", "[sim]\nrobust_design = \"axis\"\n", "robust_design"),
 ])
 def test_bad_config_files(capsys, tmp_path, name, text, needle):
     cfg = tmp_path / name
