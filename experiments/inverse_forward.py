@@ -2,7 +2,9 @@
 
 For each muscle set (gh10, kimjo) and each excitation variant (``feed_a``: the estimated a fed
 as u, as the paper's feed-forward does; ``invert``: u from a and ȧ by inverting the activation
-dynamics), :func:`jaxgait.consistency.run` drives the simulator's muscle dynamics along the
+dynamics), with the per-frame estimate of [KJ] §2.3, and ``cycle`` (the estimate over the whole
+cycle with activation dynamics, :mod:`jaxgait.cycle_estimate`, u inverted),
+:func:`jaxgait.consistency.run` drives the simulator's muscle dynamics along the
 data's joint trajectories (prescribed, both legs, one warm-up cycle) and compares Mᵀ F_SE with
 the data's torques over the next cycle.
 
@@ -22,11 +24,28 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxgait import consistency, gaitdata, io as jio, plotting
-from jaxgait.params import JOINT_NAMES, MUSCLE_SETS, muscle_set
+from jaxgait import activations, consistency, cycle_estimate, gaitdata, io as jio, plotting
+from jaxgait.params import JOINT_NAMES, MUSCLE_NAMES, MUSCLE_SETS, muscle_set
 
-STYLE = {"feed_a": dict(color="tab:orange", lw=1.1, label="a fed as u (paper)"),
-         "invert": dict(color="tab:red", lw=1.3, label="u from inverted activation dynamics")}
+STYLE = {"feed_a": dict(color="tab:orange", lw=1.1, label="frame estimate, a fed as u (paper)"),
+         "invert": dict(color="tab:red", lw=1.3, label="frame estimate, u from inverted activation dynamics"),
+         "cycle": dict(color="tab:blue", lw=1.3, ls="--",
+                       label="cycle estimate (activation dynamics), u inverted")}
+
+
+def runs(gait, mp, emg) -> tuple[dict, dict]:
+    """The three reproductions (the frame estimate fed as a / inverted, the cycle estimate
+    inverted) and a record of the cycle estimate (its iterations, EMG agreement, peak a)."""
+    res = {v: consistency.run(gait, mp=mp, variant=v) for v in consistency.VARIANTS}
+    ce = cycle_estimate.estimate_cycle(gait, mp)
+    res["cycle"] = consistency.run(gait, mp=mp, variant="invert", profile=ce.a)
+    scores = activations.agreement_scores(ce.a, gait.pct, emg)
+    fit = np.sqrt(np.mean((ce.tau_fit - ce.tau) ** 2, 0)) / np.sqrt(np.mean(ce.tau ** 2, 0))
+    info = {"history": ce.history, "mean_agreement": scores["mean"], "agreement": scores["per_muscle"],
+            "peak_activation": dict(zip(MUSCLE_NAMES, ce.a.max(axis=0).tolist())),
+            "excitation_range": [float(ce.u.min()), float(ce.u.max())],
+            "qp_torque_fit_rel_rms": dict(zip(JOINT_NAMES, fit.tolist()))}
+    return res, info
 
 
 def figure(results: dict, gait, path, name: str):
@@ -66,6 +85,7 @@ def main(argv=None) -> int:
         print(f"inverse_forward: error: --out {out}: exists and is not a directory", file=sys.stderr)
         return 2
     gait = gaitdata.load_gait()
+    emg = gaitdata.load_emg_timing()
     record = {
         "description": "Forward muscle model (activation dynamics, then the simulator's CE-SE "
                        "dynamics at dt) driven along the data's joint angles (prescribed, both legs); "
@@ -75,15 +95,19 @@ def main(argv=None) -> int:
         "data_source": gait.source,
         "variants": {"feed_a": "u = a_ff(phase), the estimated activation fed as the excitation "
                                "(Kim & Jo 2.4, s = 1)",
-                     "invert": "u = (tau_act a_dot + beta a) / (1 - (1 - beta) a), clipped to [0, 1]"},
+                     "invert": "u = (tau_act a_dot + beta a) / (1 - (1 - beta) a), clipped to [0, 1]",
+                     "cycle": "a_ff from jaxgait.cycle_estimate (the whole cycle, activation dynamics "
+                              "as constraints, the forward model's force gains), u inverted as in "
+                              "'invert' (in [0, 1] without clipping)"},
         "target_rel_rms": consistency.TARGET_REL_RMS,
         "results": {},
     }
     out.mkdir(parents=True, exist_ok=True)
     for name in MUSCLE_SETS:
         mp = muscle_set(name)
-        res = {v: consistency.run(gait, mp=mp, variant=v) for v in consistency.VARIANTS}
+        res, info = runs(gait, mp, emg)
         record["results"][name] = {v: r.summary() for v, r in res.items()}
+        record["results"][name]["cycle_estimate"] = info
         record["results"][name]["ce_solver"] = mp.ce_solver
         figure(res, gait, out / f"inverse_forward_{name}.png", name)
         for v, r in res.items():
@@ -91,8 +115,9 @@ def main(argv=None) -> int:
                 f"{j} {100 * x:.1f} %" for j, x in zip(JOINT_NAMES, r.rel[0])))
     # The integrator's share of kimjo's error: the same runs with the backward-Euler CE step.
     mp = dataclasses.replace(muscle_set("kimjo"), ce_solver="backward_euler")
-    res = {v: consistency.run(gait, mp=mp, variant=v) for v in consistency.VARIANTS}
+    res, info = runs(gait, mp, emg)
     record["results"]["kimjo_backward_euler"] = {v: r.summary() for v, r in res.items()}
+    record["results"]["kimjo_backward_euler"]["cycle_estimate"] = info
     record["results"]["kimjo_backward_euler"]["ce_solver"] = mp.ce_solver
     for v, r in res.items():
         print(f"kimjo (backward-Euler CE step) {v:7s} rel RMS (right leg) " + ", ".join(

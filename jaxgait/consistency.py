@@ -40,6 +40,8 @@ from . import activations, muscles
 from .params import (ActivationParams, EstimationParams, JOINT_NAMES, MuscleParams, SimParams)
 
 VARIANTS = ("feed_a", "invert")
+#: Which activation estimate a_ff is: per frame ([KJ] §2.3) or over the cycle (jaxgait.cycle_estimate).
+ESTIMATES = ("frame", "cycle")
 #: Target of issue 9 §3 for the default geometry: RMS error ≤ 10 % of each joint's torque RMS.
 TARGET_REL_RMS = 0.10
 
@@ -66,6 +68,7 @@ class Consistency:
     u: np.ndarray
     f_se: np.ndarray
     l_ce: np.ndarray
+    estimate: str = "frame"       # which a_ff: "frame", "cycle" or "given" (a profile passed in)
 
     def summary(self) -> dict:
         """JSON-ready summary: rel RMS per leg and joint, the worst, and the target check."""
@@ -74,7 +77,7 @@ class Consistency:
         err = {leg: dict(zip(JOINT_NAMES, map(float, self.rms_err[k]))) for k, leg in enumerate(legs)}
         ref = {leg: dict(zip(JOINT_NAMES, map(float, self.tau_rms[k]))) for k, leg in enumerate(legs)}
         worst = float(np.max(self.rel))
-        return {"variant": self.variant, "muscles": self.muscles, "dt": self.dt,
+        return {"variant": self.variant, "estimate": self.estimate, "muscles": self.muscles, "dt": self.dt,
                 "rel_rms": per, "rms_err_Nm": err, "tau_rms_Nm": ref, "worst_rel_rms": worst,
                 "target_rel_rms": TARGET_REL_RMS, "target_met": worst <= TARGET_REL_RMS}
 
@@ -138,12 +141,16 @@ def simulate(l_mtc, u, a0, mp: MuscleParams, ap: ActivationParams, dt: float):
 
 def run(gait=None, *, mp: MuscleParams | None = None, variant: str = "feed_a",
         ap: ActivationParams = ActivationParams(), ep: EstimationParams = EstimationParams(),
-        dt: float = SimParams().dt, warmup: int = 1, dtype=jnp.float32) -> Consistency:
+        dt: float = SimParams().dt, warmup: int = 1, dtype=jnp.float32,
+        estimate: str = "frame", profile=None) -> Consistency:
     """Drive the forward muscle model along the data (module docstring) and compare torques.
 
     ``mp``: the muscle set (default :func:`jaxgait.params.muscle_set` of ``DEFAULT_MUSCLES``);
-    the feed-forward a_ff is estimated with the same ``mp``, ``ap``, ``ep``. ``dtype``: of the
-    muscle dynamics (float32, as the simulator's default; float64 needs ``jax_enable_x64``).
+    the feed-forward a_ff is estimated with the same ``mp``, ``ap``, ``ep``: per frame
+    (``estimate="frame"``, [KJ] §2.3, :func:`jaxgait.activations.feedforward_profile`) or over
+    the cycle with activation dynamics (``"cycle"``, :func:`jaxgait.cycle_estimate.estimate_cycle`),
+    or given as ``profile`` (T + 1, 9) on the data's pct. ``dtype``: of the muscle dynamics
+    (float32, as the simulator's default; float64 needs ``jax_enable_x64``).
     """
     from .gaitdata import load_gait
     from .params import DEFAULT_MUSCLES, muscle_set
@@ -152,9 +159,20 @@ def run(gait=None, *, mp: MuscleParams | None = None, variant: str = "feed_a",
         raise ValueError(f"unknown variant {variant!r} (choose from {', '.join(VARIANTS)})")
     if not (dt > 0):
         raise ValueError(f"dt must be > 0, got {dt}")
+    if estimate not in ESTIMATES:
+        raise ValueError(f"unknown estimate {estimate!r} (choose from {', '.join(ESTIMATES)})")
     gait = load_gait() if gait is None else gait
     mp = muscle_set(DEFAULT_MUSCLES) if mp is None else mp
-    profile = activations.feedforward_profile(gait, mp, ap, ep)
+    given = profile is not None
+    if given:
+        profile = np.asarray(profile, np.float64)
+        if profile.shape != (gait.pct.shape[0], 9):
+            raise ValueError(f"profile must have shape ({gait.pct.shape[0]}, 9), got {profile.shape}")
+    elif estimate == "cycle":
+        from .cycle_estimate import estimate_cycle
+        profile = estimate_cycle(gait, mp, ap, ep, dt=dt).a
+    else:
+        profile = activations.feedforward_profile(gait, mp, ap, ep)
     n_cycle = int(round(gait.stride_time / dt))
     n = (warmup + 1) * n_cycle
     t = np.arange(n) * dt
@@ -171,4 +189,5 @@ def run(gait=None, *, mp: MuscleParams | None = None, variant: str = "feed_a",
     return Consistency(variant=variant, muscles=mp.geometry, dt=float(dt), t=t[sl],
                        tau_model=np.swapaxes(tau_model, 0, 1), tau_data=np.swapaxes(tau_d, 0, 1),
                        rms_err=err, tau_rms=ref, rel=err / ref, a=tr(act), u=np.swapaxes(u[sl], 0, 1),
-                       f_se=np.swapaxes(f_se, 0, 1), l_ce=tr(l_ce))
+                       f_se=np.swapaxes(f_se, 0, 1), l_ce=tr(l_ce),
+                       estimate="given" if given else estimate)

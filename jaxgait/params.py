@@ -607,3 +607,30 @@ class EstimationParams:
         if self.tendon_velocity is None:
             return mp.geometry == "gh10"
         return bool(self.tendon_velocity)
+
+
+@dataclass(frozen=True)
+class CycleEstimationParams:
+    """The activation estimate over a whole cycle with activation dynamics
+    (:mod:`jaxgait.cycle_estimate`). [not in paper] [KJ] §2.3 estimates each frame on its own.
+
+    * ``iterations``, ``relaxation`` ω: the fixed point on the force gain g (g ← (1 - ω) g + ω ĝ,
+      ĝ from the forward muscle model along the data). 8 and 0.5: the torque error of the forward
+      model changes by < 0.5 point of the torque RMS after the 6th iteration on the embedded data
+      (measured 2026-12-16, docs/results.md).
+    * ``effort`` γ_a: the weight of ½ γ_a ‖a‖², (N·m)²; 0.01, negligible beside the torque term
+      (the cost of a 0.1 N·m error) but it makes the activation of a muscle whose tendon is slack
+      (g = 0) unique: the smallest the activation dynamics allow.
+    * ADMM settings (:func:`jaxgait.admm.solve`, on the problem scaled to max diag P = 1): ρ = 0.1,
+      ε_abs = ε_rel = 1e-6, at most 20000 steps per solve (float64); the objective then agrees with
+      that at 1e-8 to 1e-7 of its value (measured on the embedded data).
+    * ``warmup``: cycles of the forward model before the sampled one (as issue 9 §3's check).
+    """
+
+    iterations: int = 8
+    relaxation: float = 0.5
+    effort: float = 0.01
+    rho: float = 0.1
+    eps: float = 1e-6
+    max_iter: int = 20000
+    warmup: int = 1

@@ -6,7 +6,9 @@ Facts checked: the moment arms are -∂l_MTC/∂θ (numpy central differences), 
 in its anatomical direction over the gait's joint ranges, the estimate's l̇_SE is the time
 derivative of its own l_SE (central differences in time through the QP), the forward muscle
 model reproduces the estimated tendon forces where the estimate is dynamically feasible, a
-backward-Euler CE step reaches the Hill steady state of a constant-speed stretch, and the issue's
+backward-Euler CE step reaches the Hill steady state of a constant-speed stretch, the cycle
+estimate (jaxgait.cycle_estimate) needs no excitation outside [0, 1] and its forward activation
+follows it, and the issue's
 validation targets (operating range, torque fit, consistency) on the embedded data.
 
 Only the project's own data/ and files written into tmp_path are read.
@@ -21,7 +23,7 @@ import numpy as np
 import pytest
 
 from jaxgait import activations as act
-from jaxgait import consistency, gaitdata, muscles
+from jaxgait import consistency, cycle_estimate, gaitdata, muscles
 from jaxgait.params import (ANATOMICAL_ACTION, MUSCLE_NAMES, MUSCLE_SETS, ActivationParams,
                             EstimationParams, muscle_set)
 
@@ -220,6 +222,49 @@ def test_inverse_forward_consistency_within_ten_percent(consistency_gh10, varian
     r = consistency_gh10[variant]
     assert np.all(np.isfinite(r.tau_model))
     assert r.rel.max() <= consistency.TARGET_REL_RMS
+
+
+@pytest.fixture(scope="module")
+def cycle_gh10(gait):
+    """The cycle estimate on gh10 and the forward model driven by its inverted excitation."""
+    ce = cycle_estimate.estimate_cycle(gait, GH10)
+    return ce, consistency.run(gait, mp=GH10, variant="invert", profile=ce.a)
+
+
+def test_cycle_estimate_obeys_activation_dynamics(gait, cycle_gh10):
+    """The cycle estimate's rise and fall need no excitation outside [0, 1], so the forward
+    activation dynamics driven by the inverted excitation reproduce its a(t) (within 0.005)
+    where the frame estimate's need u < 0 and lag behind by up to ~0.3 (soleus after push-off)."""
+    ce, r = cycle_gh10
+    assert ce.u.min() >= -1e-5 and ce.u.max() <= 1.0 + 1e-5
+    pct = np.mod(r.t / gait.stride_time, 1.0)
+    a_ff = consistency.periodic_interp(ce.a, pct)[0]
+    assert np.max(np.abs(r.a[0] - a_ff)) < 5e-3
+    frame = consistency.run(gait, mp=GH10, variant="invert")
+    a_frame = consistency.periodic_interp(act.feedforward_profile(gait, GH10), pct)[0]
+    assert np.max(np.abs(frame.a[0] - a_frame)) > 0.1
+
+
+def test_cycle_estimate_consistency_within_ten_percent_at_hip_and_knee(cycle_gh10):
+    """Issue 9 §3 at the hip and the knee (both legs): the forward model makes the data's
+    torques within 10 % RMS (measured 0.4 % and 1.1 %) with the cycle estimate."""
+    r = cycle_gh10[1]
+    assert np.all(np.isfinite(r.tau_model))
+    assert r.rel[:, :2].max() <= consistency.TARGET_REL_RMS
+
+
+@pytest.mark.xfail(strict=True, reason="issue 9 §3 not met at the ankle with the gh10 set: 18 %; at "
+                   "push-off soleus and gastrocnemius at a = 1 make ~75 of the data's 90 N·m (the "
+                   "energy-consistent arm rho r0, docs/results.md)")
+def test_cycle_estimate_consistency_within_ten_percent_at_the_ankle(cycle_gh10):
+    assert cycle_gh10[1].rel[:, 2].max() <= consistency.TARGET_REL_RMS
+
+
+def test_consistency_refuses_bad_estimate_and_profile(gait):
+    with pytest.raises(ValueError, match="unknown estimate"):
+        consistency.run(gait, mp=GH10, estimate="window")
+    with pytest.raises(ValueError, match="profile must have shape"):
+        consistency.run(gait, mp=GH10, profile=np.zeros((10, 9)))
 
 
 def test_consistency_legs_are_the_same_cycle_half_a_period_apart(consistency_gh10):

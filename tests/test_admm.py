@@ -1,0 +1,89 @@
+"""Tests of the ADMM QP solver (jaxgait.admm) and the cycle QP's constraint operator.
+
+Facts checked: on random strictly convex QPs with box and general inequality rows the solution
+agrees with scipy's SLSQP and meets the KKT conditions (feasibility, stationarity,
+complementarity); a warm start at the solution stops at the first check; the structured
+operator C = [I; R_fall; R_rise] of the cycle estimate is the dense matrix of
+``rate_rows`` (products, adjoint, Gram matrix).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.optimize import LinearConstraint, minimize
+
+from jaxgait import admm, cycle_estimate
+from jaxgait.params import ActivationParams
+
+
+def problem(seed: int, n: int = 8, extra: int = 6):
+    """P ≻ 0 (n, n), q, C = [I; G] with a box |x| ≤ 0.3 and one-sided rows G x ≤ b."""
+    rng = np.random.default_rng(seed)
+    G = rng.normal(size=(n, n))
+    P = G @ G.T / n + 0.01 * np.eye(n)
+    q = rng.normal(size=n)
+    C = np.vstack([np.eye(n), rng.normal(size=(extra, n))])
+    lo = np.concatenate([np.full(n, -0.3), np.full(extra, -np.inf)])
+    hi = np.concatenate([np.full(n, 0.3), rng.uniform(0.0, 0.5, extra)])
+    return P, q, C, lo, hi
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_solution_matches_scipy_and_meets_kkt(seed):
+    P, q, C, lo, hi = problem(seed)
+    ref = minimize(lambda x: 0.5 * x @ P @ x + q @ x, np.zeros(q.size), jac=lambda x: P @ x + q,
+                   constraints=[LinearConstraint(C, lo, hi)], method="SLSQP",
+                   options=dict(ftol=1e-12, maxiter=1000))
+    assert ref.success
+    with jax.enable_x64(True):
+        args = [jnp.asarray(v) for v in (P, q, C, lo, hi)]
+        r = admm.solve(*args, eps_abs=1e-11, eps_rel=1e-11, max_iter=40000)
+        kkt = float(admm.kkt_residual(*args, r.x, r.y))
+    x = np.asarray(r.x)
+    assert np.any(np.isclose(C @ x, hi, atol=1e-8) | np.isclose(C @ x, lo, atol=1e-8))  # constrained
+    np.testing.assert_allclose(x, ref.x, atol=1e-6)
+    assert kkt < 1e-8
+
+
+def test_kkt_residual_flags_a_wrong_sign_multiplier():
+    """At the solution, flipping the multiplier of an active row breaks complementarity."""
+    P, q, C, lo, hi = problem(0)
+    with jax.enable_x64(True):
+        args = [jnp.asarray(v) for v in (P, q, C, lo, hi)]
+        r = admm.solve(*args, eps_abs=1e-11, eps_rel=1e-11, max_iter=40000)
+        i = int(np.argmax(np.abs(np.asarray(r.y))))
+        assert abs(float(r.y[i])) > 1e-3
+        bad = float(admm.kkt_residual(*args, r.x, r.y.at[i].set(-r.y[i])))
+    assert bad > 1e-3
+
+
+def test_warm_start_at_the_solution_stops_at_the_first_check():
+    P, q, C, lo, hi = problem(1)
+    with jax.enable_x64(True):
+        args = [jnp.asarray(v) for v in (P, q, C, lo, hi)]
+        cold = admm.solve(*args, eps_abs=1e-9, eps_rel=1e-9, max_iter=40000)
+        warm = admm.solve(*args, x0=cold.x, y0=cold.y, eps_abs=1e-9, eps_rel=1e-9, max_iter=40000)
+    assert int(cold.iterations) > 25 and int(warm.iterations) == 25
+
+
+def test_bounds_and_rates_operator_is_the_dense_matrix():
+    ap = ActivationParams()
+    T, h = 7, 0.01
+    fall, rise = cycle_estimate.rate_rows(T, h, ap)
+    dense = np.vstack([np.eye(9 * T), fall, rise])
+    op = cycle_estimate.BoundsAndRates(T, 1.0 + ap.beta * h / ap.tau_act, 1.0 + h / ap.tau_act)
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(size=9 * T), rng.normal(size=27 * T)
+    with jax.enable_x64(True):
+        np.testing.assert_allclose(np.asarray(op @ jnp.asarray(x)), dense @ x, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(op.T @ jnp.asarray(y)), dense.T @ y, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(op.gram()), dense.T @ dense, atol=1e-12)
+    # a rate row is activation dynamics at the segment's end: a_{k+1} = a_k / (1 + β h/τ) is
+    # the fastest fall (row = 0), a_{k+1} = (a_k + h/τ) / (1 + h/τ) the fastest rise (row = h/τ)
+    a = np.full((T, 9), 0.5)
+    a[1] = a[0] / (1.0 + ap.beta * h / ap.tau_act)
+    assert (fall @ a.ravel())[:9] == pytest.approx(np.zeros(9), abs=1e-12)
+    a[1] = (a[0] + h / ap.tau_act) / (1.0 + h / ap.tau_act)
+    assert (rise @ a.ravel())[:9] == pytest.approx(np.full(9, h / ap.tau_act), abs=1e-12)
