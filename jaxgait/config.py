@@ -58,7 +58,7 @@ from typing import Any
 import numpy as np
 
 from .controller import ControllerSpec, is_legacy, spec_from_legacy
-from .params import MUSCLE_SETS, PAPER_S, CostParams, MuscleParams, SimParams, muscle_set  # noqa: F401
+from .params import FEEDFORWARDS, MUSCLE_SETS, PAPER_S, CostParams, MuscleParams, SimParams, muscle_set  # noqa: F401
 
 N_S = 9
 OPTIMIZERS = ("ga", "cmaes")
@@ -118,6 +118,9 @@ class TrainConfig:
     data: str | None = None
     #: The muscle set ("gh10" physiological, the default; "kimjo" = [KJ] Table 2 as printed).
     muscles: str = "gh10"
+    #: The paper controller's feed-forward profile (params.FEEDFORWARDS): "frame" ([KJ], the frame
+    #: estimate's a) or "cycle" (the cycle estimate's excitation, not in the paper).
+    feedforward: str = "frame"
     controller: dict = field(default_factory=lambda: dict(REFLEX_CONTROLLER))
     cost: dict = field(default_factory=lambda: dict(REFLEX_COST))
     #: Overrides of :class:`jaxgait.params.MuscleParams` scalars (e.g. ``width``).
@@ -447,8 +450,8 @@ def _coerce(values: dict) -> dict:
                 raise ConfigError(f"{k} must be true or false, got {v!r}")
         elif k in ("lo", "hi"):
             pass                                   # checked against the genome in build_config
-        elif k in ("optimizer", "muscles"):
-            choices = OPTIMIZERS if k == "optimizer" else MUSCLE_SETS
+        elif k in ("optimizer", "muscles", "feedforward"):
+            choices = {"optimizer": OPTIMIZERS, "muscles": MUSCLE_SETS, "feedforward": FEEDFORWARDS}[k]
             if v not in choices:
                 raise ConfigError(f"unknown {k} {v!r} (choose from {', '.join(choices)})")
         elif k == "sim":

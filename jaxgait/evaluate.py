@@ -120,7 +120,8 @@ def build_simulator(cfg: TrainConfig, gait=None, *, t_final: float | None = None
     from .simulation import Simulator
     sp = cfg.sim_params(t_final, **(sim_overrides or {}))
     return Simulator(gait, sim_params=sp, controller=cfg.controller_spec(),
-                     cost_params=cfg.cost_params(), muscle_params=cfg.muscle_params())
+                     cost_params=cfg.cost_params(), muscle_params=cfg.muscle_params(),
+                     feedforward=cfg.feedforward)
 
 
 def recorded_rollout(sim, genomes, *, speed_factor: float = 1.0, dpitch: float = 0.0):

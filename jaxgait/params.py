@@ -577,6 +577,13 @@ def replace(obj, **changes):
     return dataclasses.replace(obj, **changes)
 
 
+#: The feed-forward profile of the paper's controller (``Simulator(feedforward=...)``, config
+#: ``feedforward``): "frame" = [KJ] §2.3-2.4, the frame estimate's a fed as the excitation;
+#: "cycle" [not in paper] = the excitation u of the cycle estimate (:mod:`jaxgait.cycle_estimate`),
+#: which the forward muscle model turns into the data's hip and knee torques (docs/results.md).
+FEEDFORWARDS = ("frame", "cycle")
+
+
 @dataclass(frozen=True)
 class EstimationParams:
     """Activation estimation of [KJ] §2.3.

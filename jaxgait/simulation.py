@@ -591,8 +591,9 @@ class Simulator:
                  estimation_params: EstimationParams = EstimationParams(),
                  contact_params: ContactParams = ContactParams(),
                  joint_limits: JointLimitParams = JointLimitParams(),
-                 dtype=jnp.float32):
+                 dtype=jnp.float32, feedforward: str = "frame"):
         from .gaitdata import load_gait
+        from .params import FEEDFORWARDS
 
         mjx = import_mjx()
 
@@ -623,8 +624,16 @@ class Simulator:
         self.muscle_params = muscle_params
         self.cost_params = cost_params
         self.dtype = dtype
-        self.feedforward = activations.feedforward_profile(self.gait, muscle_params, activation_params,
-                                                           estimation_params)
+        if feedforward not in FEEDFORWARDS:
+            raise ValueError(f"unknown feedforward {feedforward!r} (choose from {', '.join(FEEDFORWARDS)})")
+        if feedforward == "cycle":        # the cycle estimate's excitation (params.FEEDFORWARDS)
+            from .cycle_estimate import estimate_cycle
+            u = estimate_cycle(self.gait, muscle_params, activation_params, estimation_params,
+                               dt=sim_params.dt).u
+            self.feedforward = np.clip(u, 0.0, 1.0)
+        else:
+            self.feedforward = activations.feedforward_profile(self.gait, muscle_params,
+                                                               activation_params, estimation_params)
         legs = self.gait.both_legs()
         T = legs.angles.shape[1]
         half = (T - 1) // 2

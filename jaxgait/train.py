@@ -54,7 +54,7 @@ RESUME_MUTABLE = ("generations", "refine_steps", "progress", "devices", "out")
 HISTORY_KEYS = ("best", "mean", "best_ever")
 
 #: Command-line flag -> TrainConfig field.
-_FLAG_FIELDS = {"optimizer": "optimizer", "muscles": "muscles", "population": "population", "generations": "generations", "seed": "seed",
+_FLAG_FIELDS = {"optimizer": "optimizer", "muscles": "muscles", "feedforward": "feedforward", "population": "population", "generations": "generations", "seed": "seed",
                 "t_final": "t_final", "data": "data", "out": "out",
                 "refine_steps": "refine_steps", "devices": "devices"}
 
@@ -72,6 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="search: the paper's GA or CMA-ES (default: the preset's)")
     p.add_argument("--muscles", default=None, metavar="gh10|kimjo",
                    help="muscle geometry (default: the preset's; gh10 physiological, kimjo = [KJ] Table 2)")
+    p.add_argument("--feedforward", default=None, metavar="frame|cycle",
+                   help="the paper controller's feed-forward: frame (the paper's estimate, a fed as u; "
+                        "default) or cycle (the cycle estimate's excitation, not in the paper)")
     p.add_argument("--population", type=int, default=None)
     p.add_argument("--generations", type=int, default=None)
     p.add_argument("--seed", type=int, default=None)

@@ -52,6 +52,7 @@ def run_bad(capsys, tmp_path, argv, main=jtrain.main):
     (["--preset", "nope"], "preset"),
     (["--population", "abc"], "population"),
     (["--refine-steps", "-1"], "refine_steps"),
+    (["--feedforward", "window"], "feedforward"),
 ])
 def test_bad_flags(capsys, tmp_path, argv, needle):
     out = tmp_path / "run"
