@@ -25,7 +25,7 @@ import pytest
 from jaxgait import activations as act
 from jaxgait import consistency, cycle_estimate, gaitdata, muscles
 from jaxgait.params import (ANATOMICAL_ACTION, MUSCLE_NAMES, MUSCLE_SETS, ActivationParams,
-                            EstimationParams, muscle_set)
+                            CycleEstimationParams, EstimationParams, muscle_set)
 
 from _util import snapshot  # noqa: E402
 
@@ -226,8 +226,9 @@ def test_inverse_forward_consistency_within_ten_percent(consistency_gh10, varian
 
 @pytest.fixture(scope="module")
 def cycle_gh10(gait):
-    """The cycle estimate on gh10 and the forward model driven by its inverted excitation."""
-    ce = cycle_estimate.estimate_cycle(gait, GH10)
+    """The cycle estimate on gh10 (4 fixed-point iterations, half the default, to keep the suite
+    short: hip 1.0 %, knee 2.3 %) and the forward model driven by its inverted excitation."""
+    ce = cycle_estimate.estimate_cycle(gait, GH10, cp=CycleEstimationParams(iterations=4))
     return ce, consistency.run(gait, mp=GH10, variant="invert", profile=ce.a)
 
 
@@ -247,7 +248,8 @@ def test_cycle_estimate_obeys_activation_dynamics(gait, cycle_gh10):
 
 def test_cycle_estimate_consistency_within_ten_percent_at_hip_and_knee(cycle_gh10):
     """Issue 9 §3 at the hip and the knee (both legs): the forward model makes the data's
-    torques within 10 % RMS (measured 0.4 % and 1.1 %) with the cycle estimate."""
+    torques within 10 % RMS (0.4 % and 1.1 % after the default 8 iterations) with the cycle
+    estimate."""
     r = cycle_gh10[1]
     assert np.all(np.isfinite(r.tau_model))
     assert r.rel[:, :2].max() <= consistency.TARGET_REL_RMS
