@@ -134,10 +134,11 @@ def cycle_qp(M, tau, g, p, upper, h: float, mp: MuscleParams, ap: ActivationPara
     A = np.swapaxes(M, 1, 2) * f_max[None, None, :]            # (T, 3, 9) Mᵀ diag(F_max)
     B = A * g[:, None, :]
     r = tau - np.einsum("tjm,tm->tj", A, p)
-    P = np.zeros((9 * T, 9 * T))
     blocks = np.einsum("tjm,tjn->tmn", B, B) + (2.0 * gamma * g ** 2 + effort)[:, :, None] * np.eye(9)
-    for k in range(T):                                         # assembly once per QP, not a hot path
-        P[9 * k:9 * k + 9, 9 * k:9 * k + 9] = blocks[k]
+    P = np.zeros((T, 9, T, 9))
+    k = np.arange(T)
+    P[k, :, k, :] = blocks                                     # block diagonal, frame-major
+    P = P.reshape(9 * T, 9 * T)
     q = (-np.einsum("tjm,tj->tm", B, r) + 2.0 * gamma * g * p).ravel()
     a_bar = np.where(g > 1e-9, upper / np.maximum(g, 1e-9), 1.0)
     a_bar = np.clip(a_bar, ap.delta, 1.0).ravel()

@@ -87,3 +87,25 @@ def test_bounds_and_rates_operator_is_the_dense_matrix():
     assert (fall @ a.ravel())[:9] == pytest.approx(np.zeros(9), abs=1e-12)
     a[1] = (a[0] + h / ap.tau_act) / (1.0 + h / ap.tau_act)
     assert (rise @ a.ravel())[:9] == pytest.approx(np.full(9, h / ap.tau_act), abs=1e-12)
+
+
+def test_cycle_qp_is_the_stated_objective_up_to_a_constant():
+    """½ aᵀPa + qᵀa of ``cycle_qp`` differs from Σ_k ½‖τ_k - Mᵀ F_max (g a + p)‖² + γ‖g a + p‖²
+    + ½ γ_a‖a‖² (written out per frame) by the same constant for any a."""
+    from jaxgait.params import muscle_set
+    mp, ap = muscle_set("gh10"), ActivationParams()
+    T, gamma, effort = 5, 1.0, 0.01
+    rng = np.random.default_rng(4)
+    M, tau = rng.normal(0, 0.05, (T, 9, 3)), rng.normal(0, 20, (T, 3))
+    g, p = rng.uniform(0.2, 1.0, (T, 9)), rng.uniform(0, 0.1, (T, 9))
+    P, q, *_ = cycle_estimate.cycle_qp(M, tau, g, p, np.ones((T, 9)), 0.01, mp, ap, gamma, effort)
+    f_max = np.asarray(mp.f_max)
+
+    def stated(a):
+        x = g * a + p
+        return sum(0.5 * np.sum((tau[k] - M[k].T @ (f_max * x[k])) ** 2) + gamma * np.sum(x[k] ** 2)
+                   + 0.5 * effort * np.sum(a[k] ** 2) for k in range(T))
+
+    diffs = [stated(a) - (0.5 * a.ravel() @ P @ a.ravel() + q @ a.ravel())
+             for a in rng.uniform(0, 1, (3, T, 9))]
+    assert np.ptp(diffs) < 1e-8 * abs(diffs[0])
