@@ -581,6 +581,10 @@ class Simulator:
     >>> sim = Simulator(sim_params=SimParams(t_final=1.0))           # the paper's controller
     >>> summary = sim.evaluate(jnp.asarray([PAPER_S]))      # (P, genome_dim) -> Summary (leading P)
     >>> c = sim.cost(jnp.asarray([PAPER_S]))                  # (P,) finite costs, differentiable
+
+    ``feedforward`` (:data:`jaxgait.params.FEEDFORWARDS`): the profile a_ff the ``feedforward``
+    part samples, "frame" (the paper's frame estimate of a) or "cycle" (the excitation of
+    :func:`jaxgait.cycle_estimate.estimate_cycle`, clipped to [0, 1]; ~20 s more to build).
     """
 
     def __init__(self, gait=None, *, sim_params: SimParams = SimParams(),
