@@ -372,6 +372,7 @@ DEFAULT_OUT = "experiments/results"
 FIG_NAME = "fig4_activations.png"
 RANGE_FIG_NAME = "operating_range.png"
 JSON_NAME = "activations.json"
+CYCLE_FIG_NAME = "fig4_activations_cycle.png"
 TARGET_MEAN_AGREEMENT = 0.75
 TARGET_MARGIN_OVER_TRIVIAL = 0.10
 
@@ -391,7 +392,7 @@ def _rounded(d: dict, nd: int = 6) -> dict:
 
 def run(data=None, out=DEFAULT_OUT, *, muscles: str | None = None, mp: MuscleParams | None = None,
         ap: ActivationParams = ActivationParams(), ep: EstimationParams = EstimationParams(),
-        gait=None, emg=None) -> dict:
+        gait=None, emg=None, cycle: bool = False) -> dict:
     """Estimate the activations of a gait cycle and write ``fig4_activations.png``,
     ``operating_range.png`` and ``activations.json`` to ``out`` (each atomically). Returns the
     JSON record.
@@ -400,7 +401,9 @@ def run(data=None, out=DEFAULT_OUT, *, muscles: str | None = None, mp: MusclePar
     :data:`jaxgait.params.DEFAULT_MUSCLES`) unless ``mp`` is given. ``data``: a gait file for
     :func:`jaxgait.gaitdata.load_gait` (None: the embedded default); ``gait`` / ``emg`` may be
     given already loaded instead. The operating-range figure and ``operating_range`` of the
-    JSON hold every muscle set of :data:`jaxgait.params.MUSCLE_SETS`.
+    JSON hold every muscle set of :data:`jaxgait.params.MUSCLE_SETS`. ``cycle``: also the cycle
+    estimate (:mod:`jaxgait.cycle_estimate`, ~20 s): its activation's and excitation's EMG
+    agreement under the same rule in ``cycle_estimate`` of the JSON, and ``fig4_activations_cycle.png``.
     """
     from pathlib import Path
 
@@ -490,6 +493,9 @@ def run(data=None, out=DEFAULT_OUT, *, muscles: str | None = None, mp: MusclePar
         "activation_params": {"delta": ap.delta, "beta": ap.beta, "tau_act": ap.tau_act},
     }
     out.mkdir(parents=True, exist_ok=True)
+    if cycle:
+        record["cycle_estimate"] = _cycle_record(gait, emg, mp, ap, ep, trivial, out)
+        record["command"] += " --cycle"
     plotting.plot_activations(
         right, out / FIG_NAME, pct=gait.pct, emg=emg, toe_off_pct=gait.toe_off_pct,
         title=f"Estimated activations, right leg, {mp.geometry} muscles (rule a > "
@@ -501,6 +507,35 @@ def run(data=None, out=DEFAULT_OUT, *, muscles: str | None = None, mp: MusclePar
                                "Kim & Jo 2.3; gh10: with l_se_dot)")
     jio.atomic_write_json(out / JSON_NAME, record)
     return record
+
+
+def _cycle_record(gait, emg, mp, ap, ep, trivial, out) -> dict:
+    """The ``cycle_estimate`` block of activations.json, and its Fig. 4 (written atomically)."""
+    from . import plotting
+    from .cycle_estimate import estimate_cycle
+    from .params import JOINT_NAMES, MUSCLE_NAMES
+
+    ce = estimate_cycle(gait, mp, ap, ep)
+    sa = agreement_scores(ce.a, gait.pct, emg, ep.active_fraction)
+    su = agreement_scores(np.clip(ce.u, 0.0, 1.0), gait.pct, emg, ep.active_fraction)
+    fit = np.sqrt(np.mean((ce.tau_fit - ce.tau) ** 2, 0)) / np.sqrt(np.mean(ce.tau ** 2, 0))
+    plotting.plot_activations(
+        ce.a, out / CYCLE_FIG_NAME, pct=gait.pct, emg=emg, toe_off_pct=gait.toe_off_pct,
+        title=f"Cycle estimate (activation dynamics), right leg, {mp.geometry} muscles (rule a > "
+              f"{ep.active_fraction:g} x peak)\nmean EMG agreement {sa['mean']:.2f} (its excitation "
+              f"{su['mean']:.2f}); trivial: never active {trivial['never_active']['mean']:.2f}, "
+              f"always active {trivial['always_active']['mean']:.2f}")
+    return {
+        "description": "jaxgait.cycle_estimate: the whole cycle as one QP with activation dynamics "
+                       "as constraints and the forward muscle model's force gains (not in the paper)",
+        "mean_agreement": round(sa["mean"], 6), "agreement": _rounded(sa["per_muscle"]),
+        "margin_over_better_trivial": round(sa["mean"] - trivial["better_mean"], 6),
+        "excitation_mean_agreement": round(su["mean"], 6),
+        "excitation_agreement": _rounded(su["per_muscle"]),
+        "peak_activation": _rounded(dict(zip(MUSCLE_NAMES, ce.a.max(axis=0).tolist()))),
+        "qp_torque_fit_rel_rms": _rounded(dict(zip(JOINT_NAMES, fit.tolist()))),
+        "history": ce.history, "figure": CYCLE_FIG_NAME,
+    }
 
 
 def main(argv=None) -> int:
@@ -531,6 +566,9 @@ def main(argv=None) -> int:
                         help=f"output directory (default: {DEFAULT_OUT})")
     parser.add_argument("--muscles", metavar="SET", default=DEFAULT_MUSCLES,
                         help=f"muscle geometry: {' or '.join(MUSCLE_SETS)} (default: {DEFAULT_MUSCLES})")
+    parser.add_argument("--cycle", action="store_true",
+                        help="also the cycle estimate (activation dynamics as constraints, ~20 s): "
+                             "its EMG agreement in activations.json and fig4_activations_cycle.png")
     try:
         args = parser.parse_args(argv)
         if args.muscles not in MUSCLE_SETS:
@@ -542,7 +580,7 @@ def main(argv=None) -> int:
         print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr)
         return 2
     try:
-        rec = run(args.data, args.out, muscles=args.muscles)
+        rec = run(args.data, args.out, muscles=args.muscles, cycle=args.cycle)
     except (GaitDataError, OSError, ValueError) as e:
         msg = _one_line(e)
         if args.data is not None and isinstance(e, OSError) and str(args.data) not in msg:
@@ -567,7 +605,13 @@ def main(argv=None) -> int:
     failing = {k: v["failing"] for k, v in rec["range_targets"].items() if not v["met"]}
     print("range targets: " + ("all met" if not failing else "not met: " + "; ".join(
         f"{k} ({', '.join(v)})" for k, v in failing.items())))
-    print(f"wrote {args.out}/{FIG_NAME}, {args.out}/{RANGE_FIG_NAME} and {args.out}/{JSON_NAME}")
+    if args.cycle:
+        c = rec["cycle_estimate"]
+        print(f"cycle estimate: mean EMG agreement {c['mean_agreement']:.3f} (its excitation "
+              f"{c['excitation_mean_agreement']:.3f}); QP torque fit "
+              + ", ".join(f"{j} {100 * v:.1f} %" for j, v in c["qp_torque_fit_rel_rms"].items()))
+    print(f"wrote {args.out}/{FIG_NAME}, {args.out}/{RANGE_FIG_NAME} and {args.out}/{JSON_NAME}"
+          + (f" and {args.out}/{CYCLE_FIG_NAME}" if args.cycle else ""))
     return 0
 
 
