@@ -26,14 +26,11 @@ import numpy as np  # noqa: E402
 
 from jaxgait import evaluate, io as jio  # noqa: E402
 from jaxgait.params import ContactParams  # noqa: E402
-from jaxgait.simulation import Simulator  # noqa: E402
 
 
 def one(cfg, genome, seconds: float, cp: ContactParams) -> dict:
-    sp = cfg.sim_params(seconds)
-    sim = Simulator(evaluate.load_gait_data(cfg.data), sim_params=sp, controller=cfg.controller_spec(),
-                    cost_params=cfg.cost_params(), muscle_params=cfg.muscle_params(),
-                    contact_params=cp, feedforward=cfg.feedforward)
+    sim = evaluate.build_simulator(cfg, evaluate.load_gait_data(cfg.data), t_final=seconds,
+                                   contact_params=cp)
     summary = evaluate.recorded_rollout(sim, genome[None])
     m = evaluate.run_metrics(summary, sim, 0)
     return {k: m[k] for k in ("fall_time_s", "mean_speed_mps", "distance_m", "grf_vertical_peak_bw",
@@ -48,10 +45,16 @@ def main(argv=None) -> int:
     p.add_argument("--vmax", type=float, nargs="+", default=[])
     p.add_argument("--out", default=None)
     a = p.parse_args(argv)
-    if not (Path(a.run) / "result.json").is_file():
-        print(f"contact_stiffness: error: {a.run}: no result.json", file=sys.stderr)
+    bad = [x for x in a.scales + a.vmax if not x > 0]
+    if bad or not a.seconds > 0:
+        print(f"contact_stiffness: error: --seconds, --scales and --vmax must be > 0, got "
+              f"{bad or a.seconds}", file=sys.stderr)
         return 2
-    _, genome, cfg = evaluate.read_result(a.run)
+    try:
+        _, genome, cfg = evaluate.read_result(a.run)
+    except Exception as e:          # a missing or malformed run: one line, exit 2
+        print(f"contact_stiffness: error: {a.run}: {str(e).splitlines()[0]}", file=sys.stderr)
+        return 2
     base = ContactParams()
     rows = []
     for k in a.scales:

@@ -28,7 +28,8 @@ and the relaxation α ∈ (0, 2),
 3. z ← Π_[l, u](ẑ + y / ρ);  y ← y + ρ (ẑ - z).
 
 Stop when r_p = ‖Cx - z‖∞ ≤ ε_abs + ε_rel max(‖Cx‖∞, ‖z‖∞) and
-r_d = ‖Px + q + Cᵀy‖∞ ≤ ε_abs + ε_rel max(‖Px‖∞, ‖Cᵀy‖∞, ‖q‖∞), or after ``max_iter`` steps.
+r_d = ‖Px + q + Cᵀy‖∞ ≤ ε_abs + ε_rel max(‖Px‖∞, ‖Cᵀy‖∞, ‖q‖∞), or after ``max_iter`` steps
+(rounded up to a multiple of ``check_every``).
 The iteration converges for any ρ, σ > 0 on a feasible problem; ρ only sets the speed. A pure
 function, ``jax.jit``-compiled, with a warm start (x, y); ``jax.vmap`` it over problems of one
 shape.
@@ -72,7 +73,8 @@ def solve(P, q, C, l, u, x0=None, y0=None, *, rho: float = 0.1, sigma: float = 1
     """Solve the QP of the module docstring: P (n, n), q (n,), C (m, n), l, u (m,) -> ADMMInfo.
 
     ``x0`` (n,), ``y0`` (m,): warm start (zeros by default). The residuals are checked every
-    ``check_every`` steps (each check costs about one step).
+    ``check_every`` steps (each check costs about one step), so the steps taken are a multiple of
+    ``check_every``: ``max_iter`` rounded up to one.
     """
     n, m = q.shape[0], l.shape[0]
     dt = q.dtype

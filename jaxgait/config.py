@@ -533,6 +533,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if cfg.seed < 0:
         raise ConfigError(f"seed must be >= 0, got {cfg.seed}")
     spec = cfg.controller_spec()
+    if cfg.feedforward != "frame" and "feedforward" not in spec.parts:
+        raise ConfigError(f"feedforward = {cfg.feedforward!r} needs a controller with the "
+                          f"'feedforward' part (this one has {list(spec.parts)})")
     if spec.genome_dim < 1:
         raise ConfigError("controller.genes must name at least one parameter to optimise")
     for name in ("lo", "hi"):

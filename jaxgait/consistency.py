@@ -149,7 +149,7 @@ def run(gait=None, *, mp: MuscleParams | None = None, variant: str = "feed_a",
     the feed-forward a_ff is estimated with the same ``mp``, ``ap``, ``ep``: per frame
     (``estimate="frame"``, [KJ] §2.3, :func:`jaxgait.activations.feedforward_profile`) or over
     the cycle with activation dynamics (``"cycle"``, :func:`jaxgait.cycle_estimate.estimate_cycle`),
-    or given as ``profile`` (T + 1, 9) on the data's pct. ``dtype``: of the muscle dynamics
+    or given as ``profile`` (R, 9) on R equally spaced phases 0..1 (row R - 1 = row 0). ``dtype``: of the muscle dynamics
     (float32, as the simulator's default; float64 needs ``jax_enable_x64``).
     """
     from .gaitdata import load_gait
@@ -166,8 +166,10 @@ def run(gait=None, *, mp: MuscleParams | None = None, variant: str = "feed_a",
     given = profile is not None
     if given:
         profile = np.asarray(profile, np.float64)
-        if profile.shape != (gait.pct.shape[0], 9):
-            raise ValueError(f"profile must have shape ({gait.pct.shape[0]}, 9), got {profile.shape}")
+        if profile.ndim != 2 or profile.shape[0] < 2 or profile.shape[1] != 9:
+            raise ValueError(f"profile must have shape (R >= 2, 9), got {profile.shape}")
+        if not np.all(np.isfinite(profile)) or not np.allclose(profile[0], profile[-1]):
+            raise ValueError("profile must be finite and periodic (its last row equal to its first)")
     elif estimate == "cycle":
         from .cycle_estimate import estimate_cycle
         profile = estimate_cycle(gait, mp, ap, ep, dt=dt).a

@@ -20,8 +20,8 @@ torques by 20-23 % (issue 9 §3, docs/results.md). Here the right leg's cycle of
   rest (parallel elements, non-equilibrium), both in units of F_max;
 * B_k = Mᵀ(θ_k) diag(F_max g_k), r_k = τ_k - Mᵀ(θ_k) (F_max p_k): the data's torques τ_k;
 * γ the frame estimate's γ (x = g a + p is its x = F_SE / F_max), γ_a = ``effort``;
-* ā_k = min(1, x̄_k / g_k) with x̄_k the slack bound of the frame estimate
-  (:func:`jaxgait.muscles.x_upper_bound`);
+* ā_k = min(1, (x̄_k - p_k) / g_k) (at least δ) with x̄_k the slack bound of the frame estimate
+  (:func:`jaxgait.muscles.x_upper_bound`): x = g a + p ≤ x̄;
 * the rate rows are activation dynamics, ȧ ∈ [-β a / τ_act, (1 - a) / τ_act] for u ∈ [0, 1]
   ([KJ] Eq. 1), on the linear interpolant between frames, taken at the segment's end, where they
   bind: the excitation that inverts activation dynamics along the interpolant
@@ -93,7 +93,7 @@ def rate_rows(T: int, h: float, ap: ActivationParams) -> tuple[np.ndarray, np.nd
 class BoundsAndRates:
     """C = [I; R_fall; R_rise] of the cycle QP as an operator for :func:`jaxgait.admm.solve`:
     C a = [a; c_f S a - a; c_r S a - a] with (S a)_k = a_{k+1 mod T}, c_f = 1 + β h/τ_act,
-    c_r = 1 + h/τ_act; products in O(9T), the dense ``rate_rows`` only in :meth:`gram`."""
+    c_r = 1 + h/τ_act; products in O(9T) by rolling the frames, CᵀC dense in :meth:`gram`."""
 
     frames: int = field(metadata=dict(static=True))
     c_fall: float = field(metadata=dict(static=True))
@@ -140,7 +140,7 @@ def cycle_qp(M, tau, g, p, upper, h: float, mp: MuscleParams, ap: ActivationPara
     P[k, :, k, :] = blocks                                     # block diagonal, frame-major
     P = P.reshape(9 * T, 9 * T)
     q = (-np.einsum("tjm,tj->tm", B, r) + 2.0 * gamma * g * p).ravel()
-    a_bar = np.where(g > 1e-9, upper / np.maximum(g, 1e-9), 1.0)
+    a_bar = np.where(g > 1e-9, (upper - p) / np.maximum(g, 1e-9), 1.0)
     a_bar = np.clip(a_bar, ap.delta, 1.0).ravel()
     n = 9 * T
     C = BoundsAndRates(T, 1.0 + ap.beta * h / ap.tau_act, 1.0 + h / ap.tau_act)
@@ -182,6 +182,39 @@ def excitation(profile, h: float, ap: ActivationParams) -> np.ndarray:
     return (ap.tau_act * a_dot + ap.beta * a) / (1.0 - (1.0 - ap.beta) * a)
 
 
+def dense_excitation(profile, stride_time: float, ap: ActivationParams, factor: int = 10) -> np.ndarray:
+    """u (factor T + 1, 9) on a grid ``factor`` times finer than the frames: the excitation that
+    inverts activation dynamics along the piecewise-linear a(φ) of ``profile`` (T + 1, 9), at
+    each grid point from the slope of the frame segment it lies in (the segment's start for a
+    point on a frame). Read by periodic linear interpolation (the controller's
+    :func:`jaxgait.control.paper.sample_profile`) it drives the activation along a(φ) within
+    the grid's 1/factor of a frame, where the frame-rate ``CycleEstimate.u`` lags a frame."""
+    from .consistency import invert_activation, periodic_interp
+
+    T = np.asarray(profile).shape[0] - 1
+    phase = np.arange(factor * T + 1) / (factor * T)
+    a, slope = periodic_interp(profile, phase)
+    u = invert_activation(a, slope / stride_time, ap)
+    u[-1] = u[0]
+    return u
+
+
+def check_params(cp: CycleEstimationParams) -> None:
+    """ValueError naming the first bad field of ``cp``."""
+    ints = {"iterations": 0, "max_iter": 1, "warmup": 0}
+    for name, lo in ints.items():
+        v = getattr(cp, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise ValueError(f"CycleEstimationParams.{name} must be an integer >= {lo}, got {v!r}")
+    if not (0.0 < cp.relaxation <= 1.0):
+        raise ValueError(f"CycleEstimationParams.relaxation must be in (0, 1], got {cp.relaxation}")
+    for name in ("rho", "eps"):
+        if not (getattr(cp, name) > 0):
+            raise ValueError(f"CycleEstimationParams.{name} must be > 0, got {getattr(cp, name)}")
+    if not (cp.effort >= 0):
+        raise ValueError(f"CycleEstimationParams.effort must be >= 0, got {cp.effort}")
+
+
 def estimate_cycle(gait=None, mp: MuscleParams | None = None,
                    ap: ActivationParams = ActivationParams(),
                    ep: EstimationParams = EstimationParams(),
@@ -194,9 +227,7 @@ def estimate_cycle(gait=None, mp: MuscleParams | None = None,
 
     gait = load_gait() if gait is None else gait
     mp = muscle_set(DEFAULT_MUSCLES) if mp is None else mp
-    if cp.iterations < 0 or not (0.0 < cp.relaxation <= 1.0):
-        raise ValueError(f"CycleEstimationParams: iterations must be >= 0 and relaxation in (0, 1], "
-                         f"got {cp.iterations}, {cp.relaxation}")
+    check_params(cp)
     est = activations.estimate_gait(gait, mp, ap, ep)
     T = gait.pct.shape[0] - 1
     h = gait.stride_time / T
@@ -220,7 +251,10 @@ def estimate_cycle(gait=None, mp: MuscleParams | None = None,
             x0, y0 = sol.x, sol.y
             a = np.clip(np.asarray(sol.x, np.float64).reshape(T, 9), ap.delta, 1.0)
         profile = np.vstack([a, a[:1]])
-        entry = {"admm_steps": int(sol.iterations), "kkt_residual_scaled": kkt}
+        if not (np.isfinite(kkt) and np.all(np.isfinite(a))):
+            raise ValueError(f"cycle estimate: the QP of iteration {it} has no finite solution")
+        entry = {"admm_steps": int(sol.iterations), "kkt_residual_scaled": kkt,
+                 "converged": bool(sol.iterations < cp.max_iter)}
         if it < cp.iterations:
             g_hat, p_hat, rel = forward_gains(profile, gait, mp, ap, ep, cp, dt)
             entry["forward_rel_rms"] = rel[0].tolist()

@@ -111,16 +111,19 @@ def load_gait_data(path):
 
 
 def build_simulator(cfg: TrainConfig, gait=None, *, t_final: float | None = None,
-                    sim_overrides: dict | None = None):
+                    sim_overrides: dict | None = None, contact_params=None):
     """The Simulator of a config (gait None: the embedded default data).
 
     ``sim_overrides``: :class:`jaxgait.params.SimParams` fields replaced for this simulator only
-    (e.g. the push of ``--push``), never recorded in the config.
+    (e.g. the push of ``--push``), never recorded in the config. ``contact_params``: another
+    :class:`jaxgait.params.ContactParams` (a diagnostic, e.g. experiments/contact_stiffness.py).
     """
+    from .params import ContactParams
     from .simulation import Simulator
     sp = cfg.sim_params(t_final, **(sim_overrides or {}))
     return Simulator(gait, sim_params=sp, controller=cfg.controller_spec(),
                      cost_params=cfg.cost_params(), muscle_params=cfg.muscle_params(),
+                     contact_params=ContactParams() if contact_params is None else contact_params,
                      feedforward=cfg.feedforward)
 
 

@@ -583,8 +583,9 @@ class Simulator:
     >>> c = sim.cost(jnp.asarray([PAPER_S]))                  # (P,) finite costs, differentiable
 
     ``feedforward`` (:data:`jaxgait.params.FEEDFORWARDS`): the profile a_ff the ``feedforward``
-    part samples, "frame" (the paper's frame estimate of a) or "cycle" (the excitation of
-    :func:`jaxgait.cycle_estimate.estimate_cycle`, clipped to [0, 1]; ~20 s more to build).
+    part samples, "frame" (the paper's frame estimate of a, (T, 9) on the data's frames) or
+    "cycle" (the excitation of :func:`jaxgait.cycle_estimate.estimate_cycle` on a 10× finer grid,
+    :func:`jaxgait.cycle_estimate.dense_excitation`; ~20 s more to build).
     """
 
     def __init__(self, gait=None, *, sim_params: SimParams = SimParams(),
@@ -631,10 +632,10 @@ class Simulator:
         if feedforward not in FEEDFORWARDS:
             raise ValueError(f"unknown feedforward {feedforward!r} (choose from {', '.join(FEEDFORWARDS)})")
         if feedforward == "cycle":        # the cycle estimate's excitation (params.FEEDFORWARDS)
-            from .cycle_estimate import estimate_cycle
-            u = estimate_cycle(self.gait, muscle_params, activation_params, estimation_params,
-                               dt=sim_params.dt).u
-            self.feedforward = np.clip(u, 0.0, 1.0)
+            from .cycle_estimate import dense_excitation, estimate_cycle
+            a = estimate_cycle(self.gait, muscle_params, activation_params, estimation_params,
+                               dt=sim_params.dt).a
+            self.feedforward = dense_excitation(a, float(self.gait.stride_time), activation_params)
         else:
             self.feedforward = activations.feedforward_profile(self.gait, muscle_params,
                                                                activation_params, estimation_params)

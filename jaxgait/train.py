@@ -127,9 +127,10 @@ def seeded_from(cfg: TrainConfig, run_dir: Path) -> TrainConfig:
     if not set(shared) & set(spec.genes):
         raise UsageError(f"--init-from {run_dir}: its controller shares no gene with this one "
                          f"({list(spec.genes)})")
-    if saved.muscles != cfg.muscles:
-        print(f"{PROG}: warning: --init-from {run_dir} was trained with muscles "
-              f"{saved.muscles!r}, this run uses {cfg.muscles!r}", file=sys.stderr)
+    for key in ("muscles", "feedforward"):
+        if getattr(saved, key) != getattr(cfg, key):
+            print(f"{PROG}: warning: --init-from {run_dir} was trained with {key} "
+                  f"{getattr(saved, key)!r}, this run uses {getattr(cfg, key)!r}", file=sys.stderr)
     start = {k: (float(v[0]) if v.size == 1 else [float(x) for x in v]) for k, v in shared.items()}
     controller = {**cfg.controller, "values": {**(cfg.controller.get("values") or {}), **start}}
     return build_config(preset=cfg.preset, overrides={**cfg.to_dict(), "controller": controller,
@@ -346,7 +347,8 @@ def write_outputs(out: Path, sim, cfg: TrainConfig, best_s: np.ndarray, hist: di
         _figure(warnings, "fig4_activations.png", plotting.plot_activations,
                 s[None, :] * np.asarray(sim.feedforward), out / "fig4_activations.png",
                 toe_off_pct=float(sim.gait.toe_off_pct),
-                title="feed-forward activations s * a_ff of the best s")
+                title="feed-forward s * a_ff of the best s" + (
+                    " (a_ff: the cycle estimate's excitation)" if cfg.feedforward == "cycle" else ""))
     traj = {k: np.asarray(v) for k, v in summary.trajectory.items()}
     _figure(warnings, "fig5_stick.png", plotting.plot_stick_figure, traj, out / "fig5_stick.png",
             index=0)

@@ -47,16 +47,18 @@ def test_solution_matches_scipy_and_meets_kkt(seed):
     assert kkt < 1e-8
 
 
-def test_kkt_residual_flags_a_wrong_sign_multiplier():
-    """At the solution, flipping the multiplier of an active row breaks complementarity."""
-    P, q, C, lo, hi = problem(0)
+def test_kkt_residual_measures_complementarity():
+    """min ½x² - x s.t. x ≤ 2: (x, y) = (0.5, 0.5) is stationary (x - 1 + y = 0) and feasible
+    but y > 0 on an inactive row (2 - x = 1.5): the residual is min(y, 2 - x) = 0.5; at the
+    solution (1, 0) it is 0."""
     with jax.enable_x64(True):
-        args = [jnp.asarray(v) for v in (P, q, C, lo, hi)]
-        r = admm.solve(*args, eps_abs=1e-11, eps_rel=1e-11, max_iter=40000)
-        i = int(np.argmax(np.abs(np.asarray(r.y))))
-        assert abs(float(r.y[i])) > 1e-3
-        bad = float(admm.kkt_residual(*args, r.x, r.y.at[i].set(-r.y[i])))
-    assert bad > 1e-3
+        P, q, C = jnp.ones((1, 1)), -jnp.ones(1), jnp.ones((1, 1))
+        lo, hi = jnp.full(1, -jnp.inf), jnp.full(1, 2.0)
+        assert float(admm.kkt_residual(P, q, C, lo, hi, jnp.full(1, 0.5), jnp.full(1, 0.5))) == \
+            pytest.approx(0.5)
+        assert float(admm.kkt_residual(P, q, C, lo, hi, jnp.ones(1), jnp.zeros(1))) == 0.0
+        r = admm.solve(P, q, C, lo, hi, eps_abs=1e-12, eps_rel=1e-12)
+        assert float(r.x[0]) == pytest.approx(1.0, abs=1e-9)
 
 
 def test_warm_start_at_the_solution_stops_at_the_first_check():
@@ -79,6 +81,8 @@ def test_bounds_and_rates_operator_is_the_dense_matrix():
     with jax.enable_x64(True):
         np.testing.assert_allclose(np.asarray(op @ jnp.asarray(x)), dense @ x, atol=1e-12)
         np.testing.assert_allclose(np.asarray(op.T @ jnp.asarray(y)), dense.T @ y, atol=1e-12)
+        cols = jax.vmap(lambda e: op.T @ (op @ e))(jnp.eye(9 * T))        # CᵀC column by column
+        np.testing.assert_allclose(np.asarray(op.gram()), np.asarray(cols).T, atol=1e-12)
         np.testing.assert_allclose(np.asarray(op.gram()), dense.T @ dense, atol=1e-12)
     # a rate row is activation dynamics at the segment's end: a_{k+1} = a_k / (1 + β h/τ) is
     # the fastest fall (row = 0), a_{k+1} = (a_k + h/τ) / (1 + h/τ) the fastest rise (row = h/τ)

@@ -266,7 +266,25 @@ def test_consistency_refuses_bad_estimate_and_profile(gait):
     with pytest.raises(ValueError, match="unknown estimate"):
         consistency.run(gait, mp=GH10, estimate="window")
     with pytest.raises(ValueError, match="profile must have shape"):
-        consistency.run(gait, mp=GH10, profile=np.zeros((10, 9)))
+        consistency.run(gait, mp=GH10, profile=np.zeros((10, 8)))
+    with pytest.raises(ValueError, match="periodic"):
+        consistency.run(gait, mp=GH10, profile=np.linspace(0.0, 1.0, 90).reshape(10, 9))
+    with pytest.raises(ValueError, match="relaxation"):
+        cycle_estimate.estimate_cycle(gait, GH10, cp=CycleEstimationParams(relaxation=0.0))
+    with pytest.raises(ValueError, match="iterations"):
+        cycle_estimate.estimate_cycle(gait, GH10, cp=CycleEstimationParams(iterations=2.5))
+
+
+def test_dense_excitation_fed_as_u_makes_the_hip_and_knee_torques(gait, cycle_gh10):
+    """What the controller samples with feedforward = "cycle" (the excitation on a 10x finer
+    grid, read by linear interpolation and fed as u, no inversion in the loop) drives the muscles
+    as the inverted excitation does: hip and knee within 10 %, and within 1 point of it."""
+    ce, r_inv = cycle_gh10
+    u = cycle_estimate.dense_excitation(ce.a, gait.stride_time, AP)
+    assert u.min() >= -1e-5 and u.max() <= 1.0 + 1e-5
+    r = consistency.run(gait, mp=GH10, variant="feed_a", profile=u)
+    assert r.rel[:, :2].max() <= consistency.TARGET_REL_RMS
+    assert np.max(np.abs(r.rel - r_inv.rel)) < 0.01
 
 
 def test_consistency_legs_are_the_same_cycle_half_a_period_apart(consistency_gh10):
