@@ -266,6 +266,22 @@ def read_result(out_dir) -> tuple[dict, np.ndarray, TrainConfig]:
     return result, s, cfg
 
 
+def cycle_params_warning(result: dict) -> str | None:
+    """One line when result.json's ``cycle_estimation`` (the CycleEstimationParams a run with
+    ``feedforward = "cycle"`` was trained with) differs from the installed defaults, which
+    re-simulation uses; None otherwise."""
+    import dataclasses
+
+    from .params import CycleEstimationParams
+    saved = result.get("cycle_estimation")
+    now = dataclasses.asdict(CycleEstimationParams())
+    if not isinstance(saved, dict) or saved == now:
+        return None
+    diff = [f"{k} {now.get(k)} (result: {v})" for k, v in saved.items() if now.get(k) != v]
+    return (f"{PROG}: warning: the cycle estimate's parameters differ from those that made the "
+            f"result: {', '.join(diff)}; its feed-forward, and the numbers, may differ")
+
+
 def version_warning(result: dict, installed: dict | None = None) -> str | None:
     """One line naming the :data:`CHECKED_VERSIONS` that differ from result.json's ``versions``
     (None when they agree or the result records none)."""
@@ -410,9 +426,9 @@ def main(argv=None) -> int:
     except (UsageError, ConfigError, ValueError) as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2
-    warning = version_warning(result)
-    if warning:
-        print(warning, file=sys.stderr)
+    for warning in (version_warning(result), cycle_params_warning(result)):
+        if warning:
+            print(warning, file=sys.stderr)
     try:
         metrics, sim, summary = evaluate_result(args.out_dir, args.seconds, push=push,
                                                 speed_factor=args.speed_factor, dpitch=args.dpitch,

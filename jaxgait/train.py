@@ -41,6 +41,7 @@ from .config import PAPER_S, PRESETS, ConfigError, TrainConfig, build_config, lo
 from .evaluate import (DataError, UsageError, _Parser, build_simulator, load_gait_data,
                        read_result, recorded_rollout, run_metrics, write_model_xml,
                        write_opensim)
+from .params import CycleEstimationParams
 
 PROG = "jaxgait.train"
 CHECKPOINT = "checkpoint.npz"
@@ -428,6 +429,8 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
         "devices": n_devices,
         "config": cfg.to_dict(),
         "versions": jio.versions(),
+        "cycle_estimation": (dataclasses.asdict(CycleEstimationParams())
+                             if cfg.feedforward == "cycle" else None),
         "timing": {
             "ga_seconds_this_session": ga_seconds,
             "compile_seconds": timing["compile_s"],

@@ -407,6 +407,19 @@ def test_evaluate_out_dir_must_differ_from_the_run(capsys, tmp_path, saved_run):
     assert snapshot(tmp_path) == before
 
 
+def test_cycle_params_warning_names_a_changed_parameter():
+    """A run trained with feedforward = "cycle" records its CycleEstimationParams; evaluate warns
+    when the installed ones differ (re-simulation would use another feed-forward)."""
+    import dataclasses
+
+    from jaxgait.params import CycleEstimationParams
+    now = dataclasses.asdict(CycleEstimationParams())
+    assert jeval.cycle_params_warning({"cycle_estimation": now}) is None
+    assert jeval.cycle_params_warning({"cycle_estimation": None}) is None
+    msg = jeval.cycle_params_warning({"cycle_estimation": {**now, "iterations": 3}})
+    assert "iterations" in msg and "result: 3" in msg and "\n" not in msg
+
+
 def test_version_warning_names_the_differences():
     now = jio.versions()
     result = {"versions": {**now, "mujoco-mjx": "0.0.1", "numpy": "0.0.0"}}
