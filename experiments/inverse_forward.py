@@ -40,7 +40,7 @@ def runs(gait, mp, emg) -> tuple[dict, dict]:
     ce = cycle_estimate.estimate_cycle(gait, mp)
     res["cycle"] = consistency.run(gait, mp=mp, variant="invert", profile=ce.a)
     scores = activations.agreement_scores(ce.a, gait.pct, emg)
-    fit = np.sqrt(np.mean((ce.tau_fit - ce.tau) ** 2, 0)) / np.sqrt(np.mean(ce.tau ** 2, 0))
+    fit = ce.fit_rel_rms()
     info = {"history": ce.history, "mean_agreement": scores["mean"], "agreement": scores["per_muscle"],
             "peak_activation": dict(zip(MUSCLE_NAMES, ce.a.max(axis=0).tolist())),
             "excitation_range": [float(ce.u.min()), float(ce.u.max())],

@@ -518,7 +518,7 @@ def _cycle_record(gait, emg, mp, ap, ep, trivial, out) -> dict:
     ce = estimate_cycle(gait, mp, ap, ep)
     sa = agreement_scores(ce.a, gait.pct, emg, ep.active_fraction)
     su = agreement_scores(np.clip(ce.u, 0.0, 1.0), gait.pct, emg, ep.active_fraction)
-    fit = np.sqrt(np.mean((ce.tau_fit - ce.tau) ** 2, 0)) / np.sqrt(np.mean(ce.tau ** 2, 0))
+    fit = ce.fit_rel_rms()
     plotting.plot_activations(
         ce.a, out / CYCLE_FIG_NAME, pct=gait.pct, emg=emg, toe_off_pct=gait.toe_off_pct,
         title=f"Cycle estimate (activation dynamics), right leg, {mp.geometry} muscles (rule a > "

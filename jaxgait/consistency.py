@@ -97,11 +97,12 @@ def periodic_interp(profile: np.ndarray, phase: np.ndarray) -> tuple[np.ndarray,
     return value, slope
 
 
-def invert_activation(a, a_dot, ap: ActivationParams = ActivationParams()):
-    """u with ȧ = (u - (β + (1 - β) u) a) / τ_act:  u = (τ_act ȧ + β a) / (1 - (1 - β) a), in [0, 1]."""
+def invert_activation(a, a_dot, ap: ActivationParams = ActivationParams(), clip: bool = True):
+    """u with ȧ = (u - (β + (1 - β) u) a) / τ_act:  u = (τ_act ȧ + β a) / (1 - (1 - β) a),
+    clipped to [0, 1] (``clip``; unclipped it shows how far ȧ is from reachable)."""
     a = np.asarray(a, np.float64)
     u = (ap.tau_act * np.asarray(a_dot, np.float64) + ap.beta * a) / (1.0 - (1.0 - ap.beta) * a)
-    return np.clip(u, 0.0, 1.0)
+    return np.clip(u, 0.0, 1.0) if clip else u
 
 
 def _tracks(gait, profile, t, mp: MuscleParams, ap: ActivationParams, variant: str):

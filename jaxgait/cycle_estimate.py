@@ -77,15 +77,17 @@ class CycleEstimate:
     pct: np.ndarray
     history: list
 
+    def fit_rel_rms(self) -> np.ndarray:
+        """(3,) RMS(τ_fit - τ) / RMS(τ) per joint: how well the QP itself fits the data."""
+        return np.sqrt(np.mean((self.tau_fit - self.tau) ** 2, 0)) / np.sqrt(np.mean(self.tau ** 2, 0))
 
-def rate_rows(T: int, h: float, ap: ActivationParams) -> tuple[np.ndarray, np.ndarray]:
-    """(R_fall, R_rise), each (9T, 9T), frame-major a: rows (1 + c) a_{k+1} - a_k with
-    c = β h/τ_act (fall) and h/τ_act (rise), the frame after T - 1 being 0 (periodic)."""
+
+def rate_rows(T: int, c_fall: float, c_rise: float) -> tuple[np.ndarray, np.ndarray]:
+    """(R_fall, R_rise), each (9T, 9T), frame-major a: rows c a_{k+1} - a_k with c = c_fall,
+    c_rise (:meth:`BoundsAndRates.of`), the frame after T - 1 being 0 (periodic)."""
     shift = np.roll(np.eye(T), 1, axis=1)                      # row k picks a_{k+1 mod T}
     eye = np.eye(N_MUSCLES)
-    fall = np.kron((1.0 + ap.beta * h / ap.tau_act) * shift - np.eye(T), eye)
-    rise = np.kron((1.0 + h / ap.tau_act) * shift - np.eye(T), eye)
-    return fall, rise
+    return (np.kron(c_fall * shift - np.eye(T), eye), np.kron(c_rise * shift - np.eye(T), eye))
 
 
 @jax.tree_util.register_dataclass
@@ -99,6 +101,12 @@ class BoundsAndRates:
     c_fall: float = field(metadata=dict(static=True))
     c_rise: float = field(metadata=dict(static=True))
     transposed: bool = field(default=False, metadata=dict(static=True))
+
+    @classmethod
+    def of(cls, frames: int, h: float, ap: ActivationParams) -> "BoundsAndRates":
+        """The rows of activation dynamics between frames h apart: c_f = 1 + β h/τ_act (the
+        fastest fall, u = 0), c_r = 1 + h/τ_act (the fastest rise, u = 1)."""
+        return cls(frames, 1.0 + ap.beta * h / ap.tau_act, 1.0 + h / ap.tau_act)
 
     @property
     def T(self) -> "BoundsAndRates":
@@ -115,12 +123,9 @@ class BoundsAndRates:
         return (y1 + back - y2 - y3).ravel()
 
     def gram(self):
-        """CᵀC (9T, 9T) dense."""
-        shift = jnp.roll(jnp.eye(self.frames), 1, axis=1)
-        eye_t, eye_m = jnp.eye(self.frames), jnp.eye(N_MUSCLES)
-        rf = jnp.kron(self.c_fall * shift - eye_t, eye_m)
-        rr = jnp.kron(self.c_rise * shift - eye_t, eye_m)
-        return jnp.eye(self.frames * N_MUSCLES) + rf.T @ rf + rr.T @ rr
+        """CᵀC (9T, 9T) dense, from :func:`rate_rows` (the operator's fields are static)."""
+        rf, rr = rate_rows(self.frames, self.c_fall, self.c_rise)
+        return jnp.asarray(np.eye(self.frames * N_MUSCLES) + rf.T @ rf + rr.T @ rr)
 
 
 def cycle_qp(M, tau, g, p, upper, h: float, mp: MuscleParams, ap: ActivationParams,
@@ -143,7 +148,7 @@ def cycle_qp(M, tau, g, p, upper, h: float, mp: MuscleParams, ap: ActivationPara
     a_bar = np.where(g > 1e-9, (upper - p) / np.maximum(g, 1e-9), 1.0)
     a_bar = np.clip(a_bar, ap.delta, 1.0).ravel()
     n = 9 * T
-    C = BoundsAndRates(T, 1.0 + ap.beta * h / ap.tau_act, 1.0 + h / ap.tau_act)
+    C = BoundsAndRates.of(T, h, ap)
     lo = np.concatenate([np.full(n, ap.delta), np.zeros(n), np.full(n, -np.inf)])
     hi = np.concatenate([a_bar, np.full(n, np.inf), np.full(n, h / ap.tau_act)])
     return P, q, C, lo, hi
@@ -172,14 +177,16 @@ def forward_gains(profile, gait, mp: MuscleParams, ap: ActivationParams, ep: Est
 
 
 def excitation(profile, h: float, ap: ActivationParams) -> np.ndarray:
-    """u (T + 1, 9) that inverts activation dynamics at the end of each interpolant segment:
-    u_k = (τ_act ȧ + β a_k) / (1 - (1 - β) a_k), ȧ = (a_k - a_{k-1}) / h (row 0: the segment
-    ending at frame 0 = T). Unclipped: in [0, 1] where the rate rows hold."""
+    """u (T + 1, 9) that inverts activation dynamics at the end of each interpolant segment
+    (:func:`jaxgait.consistency.invert_activation`, unclipped) with ȧ = (a_k - a_{k-1}) / h
+    (row 0: the segment ending at frame 0 = T). In [0, 1] where the rate rows hold."""
+    from .consistency import invert_activation
+
     a = np.asarray(profile, np.float64)
     a_dot = np.empty_like(a)
     a_dot[1:] = (a[1:] - a[:-1]) / h
     a_dot[0] = a_dot[-1]
-    return (ap.tau_act * a_dot + ap.beta * a) / (1.0 - (1.0 - ap.beta) * a)
+    return invert_activation(a, a_dot, ap, clip=False)
 
 
 def dense_excitation(profile, stride_time: float, ap: ActivationParams, factor: int = 10) -> np.ndarray:

@@ -607,6 +607,8 @@ class Simulator:
         if not (0 < sim_params.dt <= 0.01):
             raise ValueError(f"dt must be in (0, 0.01] s, got {sim_params.dt}")
         sim_params.check()
+        if feedforward not in FEEDFORWARDS:
+            raise ValueError(f"unknown feedforward {feedforward!r} (choose from {', '.join(FEEDFORWARDS)})")
         spec = as_spec(controller)
         spec.check()
         if muscle_params is None:
@@ -629,8 +631,6 @@ class Simulator:
         self.muscle_params = muscle_params
         self.cost_params = cost_params
         self.dtype = dtype
-        if feedforward not in FEEDFORWARDS:
-            raise ValueError(f"unknown feedforward {feedforward!r} (choose from {', '.join(FEEDFORWARDS)})")
         if feedforward == "cycle":        # the cycle estimate's excitation (params.FEEDFORWARDS)
             from .cycle_estimate import dense_excitation, estimate_cycle
             a = estimate_cycle(self.gait, muscle_params, activation_params, estimation_params,

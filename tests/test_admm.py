@@ -73,9 +73,9 @@ def test_warm_start_at_the_solution_stops_at_the_first_check():
 def test_bounds_and_rates_operator_is_the_dense_matrix():
     ap = ActivationParams()
     T, h = 7, 0.01
-    fall, rise = cycle_estimate.rate_rows(T, h, ap)
+    op = cycle_estimate.BoundsAndRates.of(T, h, ap)
+    fall, rise = cycle_estimate.rate_rows(T, op.c_fall, op.c_rise)
     dense = np.vstack([np.eye(9 * T), fall, rise])
-    op = cycle_estimate.BoundsAndRates(T, 1.0 + ap.beta * h / ap.tau_act, 1.0 + h / ap.tau_act)
     rng = np.random.default_rng(3)
     x, y = rng.normal(size=9 * T), rng.normal(size=27 * T)
     with jax.enable_x64(True):
