@@ -3,10 +3,10 @@
 The walkers of experiments/results land with vertical GRF peaks of 9-13 BW: a ~10 ms impact at
 touchdown. This re-simulates a run's best genome with the vertical contact stiffness k_y (and the
 horizontal k_x) scaled by each factor (``ContactParams.ky_per_bw``, ``kx_per_bw``: [GH10]'s law,
-docs/parameters.md) and, separately, with the vertical relaxation speed v_max,y scaled, and
+docs/parameters.md; the run's own constants, its config's ``contact`` table) and, separately, with the vertical relaxation speed v_max,y scaled, and
 reports for each the fall time, the mean speed and the vertical GRF peak (BW, last 10 s). The
-genome was trained with the default contact, so a fall under another contact says the walker
-depends on it; the peaks say how much of the spike is the contact law.
+genome was trained with its own contact (the scales are relative to it), so a fall under another
+contact says the walker depends on it; the peaks say how much of the spike is the contact law.
 
     python experiments/contact_stiffness.py RUN_DIR [--seconds 10] [--scales 0.5 1 2] [--vmax 1 3 10]
         [--out FILE]
@@ -55,7 +55,7 @@ def main(argv=None) -> int:
     except Exception as e:          # a missing or malformed run: one line, exit 2
         print(f"contact_stiffness: error: {a.run}: {str(e).splitlines()[0]}", file=sys.stderr)
         return 2
-    base = ContactParams()
+    base = cfg.contact_params()         # the constants the run was trained with
     rows = []
     for k in a.scales:
         cp = dataclasses.replace(base, ky_per_bw=base.ky_per_bw * k, kx_per_bw=base.kx_per_bw * k)
@@ -65,7 +65,7 @@ def main(argv=None) -> int:
         cp = dataclasses.replace(base, vmax_y=base.vmax_y * v)
         rows.append({"stiffness_scale": 1.0, "vmax_scale": v, **one(cfg, np.asarray(genome), a.seconds, cp)})
         print(json.dumps(rows[-1]), flush=True)
-    record = {"run": str(a.run), "seconds": a.seconds, "command": "python experiments/contact_stiffness.py "
+    record = {"run": str(a.run), "seconds": a.seconds, "base_contact": vars(base), "command": "python experiments/contact_stiffness.py "
               + " ".join(argv if argv is not None else sys.argv[1:]), "rows": rows}
     if a.out:
         jio.atomic_write_json(Path(a.out), record)

@@ -7,7 +7,7 @@ A config file holds any :class:`TrainConfig` field at top level, plus the tables
 ``[controller]`` (a :class:`jaxgait.controller.ControllerSpec`: ``parts``, ``clock``,
 ``genes``, ``[controller.options.PART]``, ``[controller.values]``, ``[controller.bounds]``),
 ``[cost]`` (:class:`jaxgait.params.CostParams`), ``[muscle]`` (scalar overrides of the muscle
-set), ``[sim]`` (:class:`jaxgait.params.SimParams` fields, ``dt``, ``t_final`` and
+set), ``[contact]`` (:class:`jaxgait.params.ContactParams` fields), ``[sim]`` (:class:`jaxgait.params.SimParams` fields, ``dt``, ``t_final`` and
 ``robust_samples`` included) and ``[ga]`` (the search: optimizer, population, generations, seed,
 the GA's and CMA-ES's settings, lo/hi; the same keys are accepted at top level, but not both).
 There is one default: the :class:`TrainConfig` field defaults are the default run, and a
@@ -58,7 +58,8 @@ from typing import Any
 import numpy as np
 
 from .controller import ControllerSpec, is_legacy, spec_from_legacy
-from .params import FEEDFORWARDS, MUSCLE_SETS, PAPER_S, CostParams, MuscleParams, SimParams, muscle_set  # noqa: F401
+from .params import (FEEDFORWARDS, LEGACY_CONTACT, MUSCLE_SETS, PAPER_S, ContactParams, CostParams,  # noqa: F401
+                     MuscleParams, SimParams, muscle_set)
 
 N_S = 9
 OPTIMIZERS = ("ga", "cmaes")
@@ -125,6 +126,10 @@ class TrainConfig:
     cost: dict = field(default_factory=lambda: dict(REFLEX_COST))
     #: Overrides of :class:`jaxgait.params.MuscleParams` scalars (e.g. ``width``).
     muscle: dict = field(default_factory=dict)
+    #: :class:`jaxgait.params.ContactParams` fields (``[contact]`` table; by default every field at
+    #: [GC06]'s value, and :func:`build_config` fills in every field it is not given, so a saved
+    #: run keeps them all). Saved runs without the table get params.LEGACY_CONTACT.
+    contact: dict = field(default_factory=lambda: dataclasses.asdict(ContactParams()))
     # Refinement
     refine_steps: int = 0
     refine_lr: float = 0.05
@@ -144,6 +149,9 @@ class TrainConfig:
 
     def muscle_params(self) -> MuscleParams:
         return muscle_set(self.muscles, **self.muscle)
+
+    def contact_params(self) -> ContactParams:
+        return ContactParams(**self.contact).check()
 
     @property
     def genome_dim(self) -> int:
@@ -211,8 +219,10 @@ class TrainConfig:
         """A validated config from a saved dict (:meth:`to_dict`, as in result.json and the
         checkpoint). Missing fields take the dataclass defaults, never a preset's values: a
         saved run re-simulates the same whatever the presets are now. A config saved before
-        the controller parts is translated (same rollout, muscle set "kimjo")."""
+        the controller parts is translated (same rollout, muscle set "kimjo"), and one saved
+        before the ``contact`` table gets the contact it was trained with (LEGACY_CONTACT)."""
         d = translate_legacy(d)
+        d.setdefault("contact", dict(LEGACY_CONTACT))
         return build_config(overrides=d, source=source, preset=d.get("preset", cls.preset),
                             layer_preset=False)
 
@@ -309,7 +319,9 @@ _COST_FIELDS = {f.name for f in dataclasses.fields(CostParams)}
 _SIM_FIELDS = {f.name for f in dataclasses.fields(SimParams)} - {"dt", "t_final", "robust_samples"}
 _MUSCLE_FIELDS = {"width", "ref_strain", "c", "K", "N", "r_hip", "r_knee",
                   "r_knee_bi", "r_ta", "r_ankle"}
-_TABLES = {"cost": _COST_FIELDS, "controller": _CTRL_FIELDS, "muscle": _MUSCLE_FIELDS, "sim": _SIM_FIELDS}
+_CONTACT_FIELDS = {f.name for f in dataclasses.fields(ContactParams)}
+_TABLES = {"cost": _COST_FIELDS, "controller": _CTRL_FIELDS, "muscle": _MUSCLE_FIELDS, "sim": _SIM_FIELDS,
+           "contact": _CONTACT_FIELDS}
 
 _INT = {"population", "generations", "seed", "elite", "tournament", "refine_steps", "robust_samples"}
 _FLOAT = {"crossover_rate", "sbx_eta", "blx_alpha", "mutation_sigma", "mutation_rate", "t_final",
@@ -378,6 +390,8 @@ def build_config(*, preset: str | None = None, file_values: dict | None = None,
     except ValueError as e:
         raise ConfigError(f"controller: {e}") from None
     values["controller"] = spec.to_dict()
+    # every contact constant, so that a saved run keeps them whatever the defaults become
+    values["contact"] = dataclasses.asdict(ContactParams(**values.get("contact", {})))
     n = spec.genome_dim
     slo, shi = spec.bounds_arrays()
     for k, default in (("lo", slo), ("hi", shi)):
@@ -467,8 +481,8 @@ def _coerce(values: dict) -> dict:
             raise ConfigError(f"crossover must be 'sbx' or 'blx', got {v!r}")
         elif k == "cost":
             out[k] = {kk: _number(f"cost.{kk}", vv) for kk, vv in v.items()}
-        elif k == "muscle":
-            out[k] = {kk: _number(f"muscle.{kk}", vv) for kk, vv in v.items()}
+        elif k in ("muscle", "contact"):
+            out[k] = {kk: _number(f"{k}.{kk}", vv) for kk, vv in v.items()}
     return out
 
 
@@ -579,9 +593,10 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     try:
         cp = cfg.cost_params()
         cfg.muscle_params()
+        cfg.contact_params()
         cfg.sim_params().check()
     except (TypeError, ValueError) as e:
-        raise ConfigError(f"bad cost/muscle/sim parameters: {e}") from None
+        raise ConfigError(f"bad cost/muscle/contact/sim parameters: {e}") from None
     for name in ("lam1", "lam2", "lam_fall", "lam_reserve", "lam_speed", "lam_effort", "lam_grf",
                  "lam_limit"):
         if not getattr(cp, name) >= 0:

@@ -42,7 +42,7 @@ def contact_forces(pos, vel, anchor, body_weight, cp: ContactParams = ContactPar
       pos:    (4, 2) world (x, y) of the points (m).
       vel:    (4, 2) their velocities (m/s).
       anchor: (4,)   stiction anchors x_0 (m).
-      body_weight: m g (N); the stiffnesses scale with it ([GH10]: k = 2 m g / 0.01 m, 2 m g / 0.1 m).
+      body_weight: m g (N); the stiffnesses scale with it ([GC06]: k_y = m g / 0.01 m, k_x = m g / 0.1 m).
     Returns:
       force (4, 2) (F_x, F_y) on the points (N), and the stick weight w (4,).
     """

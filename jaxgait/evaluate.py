@@ -20,7 +20,8 @@ seconds (default: the config's t_final) and prints one JSON object (the keys of
   actuators' torques (0 unless ControllerParams.reserve) and of the muscles' torques (N·m);
 * ``stride_time_s``       mean right heel-strike interval over the last strides (s);
 * ``strides_used``        how many strides (at most :data:`jaxgait.gaitmetrics.N_STRIDES`);
-* ``grf_vertical_peak_bw`` the largest vertical GRF of one foot over the last 10 s (BW);
+* ``grf_vertical_peak_bw`` the largest vertical GRF of one foot over the last 10 s (BW), at every
+  simulation step (the trajectory's ``load_peak``), not only at the recorded frames;
 * ``joint_angle_corr``, ``joint_angle_rms_deg``  {hip, knee, ankle}: the stride-averaged
   right-leg angles against the data's cycle after one common phase shift
   (``joint_angle_phase_shift_pct``);
@@ -116,14 +117,14 @@ def build_simulator(cfg: TrainConfig, gait=None, *, t_final: float | None = None
 
     ``sim_overrides``: :class:`jaxgait.params.SimParams` fields replaced for this simulator only
     (e.g. the push of ``--push``), never recorded in the config. ``contact_params``: another
-    :class:`jaxgait.params.ContactParams` (a diagnostic, e.g. experiments/contact_stiffness.py).
+    :class:`jaxgait.params.ContactParams` than the config's (a diagnostic, e.g.
+    experiments/contact_stiffness.py).
     """
-    from .params import ContactParams
     from .simulation import Simulator
     sp = cfg.sim_params(t_final, **(sim_overrides or {}))
     return Simulator(gait, sim_params=sp, controller=cfg.controller_spec(),
                      cost_params=cfg.cost_params(), muscle_params=cfg.muscle_params(),
-                     contact_params=ContactParams() if contact_params is None else contact_params,
+                     contact_params=cfg.contact_params() if contact_params is None else contact_params,
                      feedforward=cfg.feedforward)
 
 
@@ -193,7 +194,8 @@ def trajectory_metrics(summary, sim, index: int = 0) -> dict:
     return gaitmetrics.gait_metrics(
         pick("time"), pick("qpos"), pick("act"), pick("grf"), pick("alive"),
         body_weight=sim.statics.body_weight, ref_angles=np.asarray(sim.gait.angles),
-        emg_timing=load_emg_timing(), **strike_rule(sim))
+        emg_timing=load_emg_timing(), load_peak=pick("load_peak") if "load_peak" in traj else None,
+        **strike_rule(sim))
 
 
 def run_metrics(summary, sim, index: int = 0, *, cost_robust=None) -> dict:

@@ -2,7 +2,9 @@
 
 The inputs are the decimated frames of ``Simulator.evaluate(..., record=True).trajectory`` for
 one individual: ``time`` (T,) s, ``qpos`` (T, 9), ``act`` (T, 2, 9), ``grf`` (T, 4, 2) N
-(contact points heel_r, ball_r, heel_l, ball_l; columns (F_x, F_z)), ``alive`` (T,).
+(contact points heel_r, ball_r, heel_l, ball_l; columns (F_x, F_z)), ``alive`` (T,), and
+optionally ``load_peak`` (T, 2) N, each foot's largest load over the steps of a frame (the GRF
+peak is taken from it).
 
 * **Heel strikes** (:func:`heel_strike_times`) follow the simulator's own rule: a foot is
   loaded when its vertical load F_z,heel + F_z,ball rises above ``on`` (N) and unloaded when it
@@ -162,7 +164,7 @@ def grf_peak(time, load, t_end: float, window: float = GRF_WINDOW_S) -> float | 
 
 def gait_metrics(time, qpos, act, grf, alive, *, body_weight: float, ref_angles, on: float,
                  off: float, min_swing: float, emg_timing, n_strides: int = N_STRIDES,
-                 joint_names=("hip", "knee", "ankle")) -> dict:
+                 joint_names=("hip", "knee", "ankle"), load_peak=None) -> dict:
     """The gait metrics of one recorded rollout (JSON-able; None where undefined).
 
     Args:
@@ -170,6 +172,10 @@ def gait_metrics(time, qpos, act, grf, alive, *, body_weight: float, ref_angles,
       body_weight: N.  ref_angles: (101, 3) the data's right-leg hip/knee/ankle angles (rad)
         over pct 0..100.  on, off, min_swing: the heel-strike rule (:func:`heel_strike_times`).
       emg_timing: EMG on/off bursts (:func:`jaxgait.gaitdata.load_emg_timing`).
+      load_peak: (T, 2) or None: each foot's largest vertical load (N) over the simulation steps
+        that frame stands for (the trajectory's ``load_peak``). The GRF peak is taken from it:
+        a touchdown spike lasts ~10 ms, and frames every 5 ms miss most of its top. None: from
+        the frames' own loads (``grf``).
     Returns:
       ``stride_time_s``, ``strides_used``, ``grf_vertical_peak_bw``, ``joint_angle_corr`` and
       ``joint_angle_rms_deg`` ({joint: value}), ``joint_angle_phase_shift_pct``,
@@ -186,7 +192,8 @@ def gait_metrics(time, qpos, act, grf, alive, *, body_weight: float, ref_angles,
     strikes = heel_strike_times(t, loads[:, 0], on=on, off=off, min_swing=min_swing,
                                 t_start=0.0)
     strides = last_strides(strikes, t_end, n_strides)
-    peak = grf_peak(t[ok], loads[ok], t_end) if ok.any() else None
+    peaks = loads if load_peak is None else np.asarray(load_peak, dtype=np.float64)
+    peak = grf_peak(t[ok], peaks[ok], t_end) if ok.any() else None
     out = {"stride_time_s": None, "strides_used": int(strides.shape[0]),
            "grf_vertical_peak_bw": None if peak is None else peak / float(body_weight),
            "joint_angle_corr": None, "joint_angle_rms_deg": None,

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -315,14 +316,21 @@ class ContactParams:
         F_x = -k_x Δx (1 - ẋ / v_max,x)          (stiction: spring to the touchdown point),
         F_x = -μ_slide F_y · sgn(ẋ)              (sliding, once |F_x| > μ_stick F_y).
 
-    [not in paper] Constants from [GH10] / its published parameter script: k_y = 2 m g / 0.01 m,
-    k_x = 2 m g / 0.1 m (per contact point, scaled by body weight), v_max = 0.03 m/s,
+    [not in paper] Constants of [GH10]'s body-mechanics parameter script [GC06]
+    (BodyMechParams.m / NMS_Model_MechInit.m, section 4 "Ground Interaction Model"): k_y = m g / 0.01 m and k_x = m g / 0.1 m per contact point (m the whole
+    body's mass, so a flat foot carrying the body weight sinks 5 mm), v_max = 0.03 m/s,
     μ_stick = 0.9, μ_slide = 0.8, v_lim = 0.01 m/s.  Smoothing for gradients: see
     :mod:`jaxgait.contact`.
+
+    Runs saved without a ``contact`` table in their config (all runs before 2026-12-16, 21 h UTC)
+    were made with twice [GC06]'s stiffnesses (k_y = 2 m g / 0.01 m, k_x = 2 m g / 0.1 m, then
+    cited as [GC06]'s: :data:`LEGACY_CONTACT`) and re-simulate with them
+    (:meth:`jaxgait.config.TrainConfig.from_dict`); a config sets any constant under ``[contact]``
+    and a saved config records all of them.
     """
 
-    ky_per_bw: float = 2.0 / 0.01
-    kx_per_bw: float = 2.0 / 0.1
+    ky_per_bw: float = 1.0 / 0.01
+    kx_per_bw: float = 1.0 / 0.1
     vmax_y: float = 0.03
     vmax_x: float = 0.03
     mu_stick: float = 0.9
@@ -332,6 +340,24 @@ class ContactParams:
     slip_smooth: float = 0.05
     #: Penetration smoothing length (m) of the softplus used for Δy (gradients at touchdown).
     pen_smooth: float = 2e-4
+
+    def check(self) -> "ContactParams":
+        """Self, or a ValueError naming the first constant out of its range."""
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (math.isfinite(v) and v > 0):
+                raise ValueError(f"contact.{f.name} must be a finite number > 0, got {v!r}")
+        if not 0 < self.mu_slide <= self.mu_stick:
+            raise ValueError(f"contact friction needs 0 < mu_slide <= mu_stick, got "
+                             f"{self.mu_slide} and {self.mu_stick}")
+        return self
+
+
+#: The contact of runs saved without a ``contact`` table (twice [GC06]'s stiffnesses; the other
+#: constants as they were then, which are today's; see ContactParams).
+LEGACY_CONTACT = {"ky_per_bw": 2.0 / 0.01, "kx_per_bw": 2.0 / 0.1, "vmax_y": 0.03, "vmax_x": 0.03,
+                  "mu_stick": 0.9, "mu_slide": 0.8, "v_lim": 0.01, "slip_smooth": 0.05,
+                  "pen_smooth": 2e-4}
 
 
 @dataclass(frozen=True)

@@ -249,7 +249,7 @@ def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, p
     qpos, qvel = state.qpos, state.qvel
     pos, vel, J = _contact_kinematics(st, qpos, qvel)
     grf, w, K = _contact_law(st, pos, vel, state.anchor)
-    load = jnp.stack([grf[0, 1] + grf[1, 1], grf[2, 1] + grf[3, 1]])
+    load = _foot_loads(grf)
 
     thetas = _legs(qpos)
     l_mtc, f_se, tau_legs = jax.vmap(lambda th, lc: _leg_muscles(st, th, lc))(thetas, state.l_ce)
@@ -308,14 +308,23 @@ def body_step(st: Statics, mx, data, params: dict, tables: Tables, state: SimSta
     """``SimParams.substeps`` = N steps of dt that share M and b from one MJX evaluation at the
     start (multi-rate stepping): contact, muscles, controller, the implicit matrix D and the
     solve (M - dt D) q̈ = Q - b run at every sub-step; M and b are those of the body step's first
-    state. Returns (state after N sub-steps, grf (4, 2) of the last). N = 1 is :func:`step`."""
+    state. N = 1 is :func:`step`.
+
+    Returns (state after N sub-steps, grf (4, 2) of the last, peak (2,): the largest vertical
+    load of each foot (N) over the N sub-steps, for the recorded GRF peak)."""
     n = int(st.sp.substeps)
     if n == 1:
-        return step(st, mx, data, params, tables, state, push)
+        state, grf = step(st, mx, data, params, tables, state, push)
+        return state, grf, _foot_loads(grf)
     rigid = rigid_terms(mx, data, state.qpos, state.qvel)
     state, grfs = jax.lax.scan(lambda s, _: step(st, mx, data, params, tables, s, push, rigid),
                                state, None, length=n)
-    return state, grfs[-1]
+    return state, grfs[-1], jnp.max(jax.vmap(_foot_loads)(grfs), axis=0)
+
+
+def _foot_loads(grf):
+    """(4, 2) contact forces -> (2,) vertical load of the right and left foot (N)."""
+    return jnp.stack([grf[0, 1] + grf[1, 1], grf[2, 1] + grf[3, 1]])
 
 
 def foot_events(st: Statics, state: SimState, load):
@@ -519,8 +528,8 @@ def rollout_one(st: Statics, mx, data0, genome, tables: Tables, q0_legs, qd0_leg
     n = int(st.sp.substeps)                 # steps per body step (multi-rate; 1 = every step)
 
     def one(carry, _):
-        state, grf = body_step(st, mx, data0, params, tables, carry, push)
-        return state, grf
+        state, grf, peak = body_step(st, mx, data0, params, tables, carry, push)
+        return state, (grf, peak)
 
     if not record:
         if early_exit:
@@ -533,9 +542,9 @@ def rollout_one(st: Statics, mx, data0, genome, tables: Tables, q0_legs, qd0_leg
     n_rec = n_steps // (dec * n)
 
     def outer(state, _):
-        state, grfs = jax.lax.scan(one, state, None, length=dec)
+        state, (grfs, peaks) = jax.lax.scan(one, state, None, length=dec)
         frame = {"time": state.t, "qpos": state.qpos, "qvel": state.qvel, "act": state.act, "l_ce": state.l_ce,
-                 "grf": grfs[-1], "alive": state.alive,
+                 "grf": grfs[-1], "load_peak": jnp.max(peaks, axis=0), "alive": state.alive,
                  "trunk_com": body.trunk_com(st.geom, state.qpos, st.hip_height)}
         return state, frame
 
@@ -609,6 +618,7 @@ class Simulator:
         sim_params.check()
         if feedforward not in FEEDFORWARDS:
             raise ValueError(f"unknown feedforward {feedforward!r} (choose from {', '.join(FEEDFORWARDS)})")
+        contact_params.check()
         spec = as_spec(controller)
         spec.check()
         if muscle_params is None:

@@ -103,8 +103,8 @@ def test_sliding_force_opposes_velocity(xdot):
 
 def test_anchor_follows_sliding_and_resets_out_of_contact():
     """x_0 is reset to the point out of contact, moves with the point while sliding (w = 0) and
-    is held while sticking (w = 1) -- at a typical stance penetration (1.25 mm = a quarter of
-    body weight on one point) and deeper."""
+    is held while sticking (w = 1) -- at a stance penetration of 1.25 mm (an eighth of body
+    weight on one point of [GC06]'s stiffness) and deeper."""
     with jax.enable_x64(True):
         pos = jnp.array([[0.3, 0.05], [0.1, -0.00125], [0.1, -0.00125], [0.1, -0.005]])
         vel = jnp.array([[1.0, 0.0], [0.5, 0.0], [0.0, 0.0], [0.0, 0.0]])
@@ -220,9 +220,11 @@ def test_dropped_body_lands_without_rebound_and_settles_at_static_equilibrium(h)
     in, and the smoothed spring pushes at least k_y max(-y, 0)); (ii) no rebound: after the
     touchdown the upward velocity never exceeds v_max,y (F_y vanishes there) and the body never
     rises above the apex that speed allows, v_max,y² / (2 g), (measured: it never leaves the
-    ground); (iii) after 1 s it rests at the static equilibrium, Σ F_y = M g and
-    d = M g / (4 k_y) (the softplus smoothing shifts d by < 1e-6 m)."""
-    ys, vs, fys = _drop(h)
+    ground); (iii) after 2 s it rests at the static equilibrium, Σ F_y = M g and
+    d = M g / (4 k_y) (the softplus smoothing shifts d by < 1e-6 m). At rest the damper is
+    c = 4 k_y d / v_max,y = M g / v_max,y, overdamped, so the slow mode decays with
+    c / (4 k_y) = M g / (4 k_y v_max,y), 0.08 s for [GC06]'s k_y: 2 s is 24 of them."""
+    ys, vs, fys = _drop(h, t_end=2.0)
     m, g, ky = BW / 9.81, 9.81, CP.ky_per_bw * BW
     first = int(np.argmax(ys < 0.0))
     assert first > 0 and abs(first * 1e-4 - np.sqrt(2 * h / g)) < 2e-3     # free fall first

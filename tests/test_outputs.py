@@ -163,6 +163,22 @@ def test_gait_metrics_of_a_constructed_walker():
     assert anti["emg_agreement"] < 0.3                 # the opposite pattern disagrees
 
 
+def test_grf_peak_taken_from_the_per_step_peaks():
+    """With ``load_peak`` (each frame's largest load over its steps), the GRF peak is the largest
+    of those inside the last 10 s, not the frames' sampled loads; a spike before the window does
+    not count."""
+    traj, gait, emg, _ = _walker(t_end=14.0)
+    t = traj["time"]
+    loads = np.stack([traj["grf"][:, 0, 1], traj["grf"][:, 2, 1]], 1)
+    peak = loads.copy()
+    peak[np.argmin(np.abs(t - (t[-1] - 3.0))), 1] = 2.5 * 700.0      # inside the window
+    peak[np.argmin(np.abs(t - (t[-1] - 10.5))), 0] = 9.0 * 700.0     # before it
+    m = gaitmetrics.gait_metrics(**traj, body_weight=700.0, ref_angles=gait.angles, on=35.0,
+                                 off=7.0, min_swing=0.2, emg_timing=emg, load_peak=peak)
+    assert m["grf_vertical_peak_bw"] == pytest.approx(2.5)
+    assert _metrics(traj, gait, emg)["grf_vertical_peak_bw"] == pytest.approx(1.0)
+
+
 def test_gait_metrics_null_with_fewer_than_two_strides():
     traj, gait, emg, strikes = _walker(fall_at=2.0)     # strikes at 1.251 and 2.301 s: one before
     m = _metrics(traj, gait, emg)

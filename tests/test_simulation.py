@@ -157,21 +157,30 @@ def test_recorded_rollout_is_the_scan_of_single_steps(sim, runs, one_step):
     """Frame k of ``evaluate(record=True)`` is the state after (k + 1)·decimation steps of
     ``simulation.step`` from the initial state, with the GRF of the last of those steps and
     t = (k + 1)·decimation·dt: checked against the single step called by hand (a separately
-    compiled program, so to float32 round-off) for the first 4 frames of the paper's s."""
+    compiled program, so to float32 round-off) for the first 4 frames of the paper's s. The
+    frame's ``load_peak`` is each foot's largest vertical load over those steps, not the last's."""
     dec, n_frames = sim.sim_params.decimation, 4
     traj = runs["ref"].trajectory
     state = initial(sim, PAPER_S)
+    peak_differs = False
     for k in range(n_frames):
+        peak = np.full(2, -np.inf)
         for _ in range(dec):
             state, grf = one_step(state)
+            g = np.asarray(grf)
+            peak = np.maximum(peak, [g[0, 1] + g[1, 1], g[2, 1] + g[3, 1]])
         assert bool(state.alive)
+        np.testing.assert_allclose(np.asarray(traj["load_peak"][0, k]), peak, rtol=1e-4, atol=1e-2)
+        peak_differs |= bool(np.any(peak > np.asarray([g[0, 1] + g[1, 1], g[2, 1] + g[3, 1]]) + 1.0))
         assert float(traj["time"][0, k]) == pytest.approx((k + 1) * dec * sim.statics.dt, rel=1e-5)
         for key, val in (("qpos", state.qpos), ("qvel", state.qvel), ("act", state.act), ("grf", grf)):
             ref = np.asarray(val)
             np.testing.assert_allclose(np.asarray(traj[key][0, k]), ref, rtol=1e-4,
                                        atol=1e-5 * max(1.0, np.abs(ref).max()), err_msg=f"{key}, frame {k}")
-    # the body moves between frames (the comparison is not of a constant)
+    # the body moves between frames (the comparison is not of a constant), and the loads within
+    # a frame change, so a peak that were the last step's load would fail above
     assert np.abs(np.diff(np.asarray(traj["qpos"][0, :n_frames]), axis=0)).max() > 1e-3
+    assert peak_differs
 
 
 def test_evaluate_keeps_no_state_between_calls(runs):
@@ -399,3 +408,18 @@ def test_multirate_body_step_holds_the_rigid_terms_to_first_order():
             change = float(jnp.max(jnp.abs(ref.qvel - s0.qvel)))
         assert 0 < errs[4] < 1e-2 * change, (errs, change)
         assert 3.0 < errs[4] / errs[2] < 12.0, errs
+
+        # (iii) the body step's third output is each foot's largest vertical load over its
+        # sub-steps (the recorded GRF peak), here against the 4 held sub-steps by hand
+        st4 = dataclasses.replace(st, sp=dataclasses.replace(st.sp, substeps=4))
+        _, _, peak = jax.jit(lambda s: S.body_step(st4, sim.mx, sim.data0, p, sim.tables, s))(s0)
+        rigid = S.rigid_terms(sim.mx, sim.data0, s0.qpos, s0.qvel)
+        sub = jax.jit(lambda s: S.step(st, sim.mx, sim.data0, p, sim.tables, s, None, rigid))
+        s, loads = s0, []
+        for _ in range(4):
+            s, grf = sub(s)
+            g = np.asarray(grf)
+            loads.append([g[0, 1] + g[1, 1], g[2, 1] + g[3, 1]])
+        loads = np.asarray(loads)
+        np.testing.assert_allclose(np.asarray(peak), loads.max(axis=0), rtol=1e-9)
+        assert np.ptp(loads, axis=0).max() > 1.0          # the loads change over the sub-steps

@@ -79,6 +79,9 @@ def test_bad_flags(capsys, tmp_path, argv, needle):
     ("substeps_tf.toml", "t_final = 1.0005\n[sim]\nsubsteps = 4\ndecimation = 20\n", "t_final / dt = 4002"),
     ("substeps_euler.toml", "[sim]\nsubsteps = 2\nintegrator = \"mjx_euler\"\n", "implicit"),
     ("robust_design.toml", "[sim]\nrobust_design = \"axis\"\n", "robust_design"),
+    ("contact_key.toml", "[contact]\nky = 100.0\n", "contact.ky"),
+    ("contact_negative.toml", "[contact]\nky_per_bw = -100.0\n", "contact.ky_per_bw"),
+    ("contact_friction.toml", "[contact]\nmu_slide = 1.2\n", "mu_slide"),
 ])
 def test_bad_config_files(capsys, tmp_path, name, text, needle):
     cfg = tmp_path / name
@@ -202,6 +205,25 @@ def test_saved_config_does_not_depend_on_presets():
     assert cfg.to_dict() == saved
     assert cfg.controller_spec().parts == ("feedforward", "trunk") and cfg.genome_dim == 9
     assert cfg != jconfig.build_config(preset="default")
+
+
+def test_contact_constants_follow_the_run():
+    """New configs get [GC06]'s contact (k_y = m g / 0.01 m per point); a ``[contact]`` table
+    overrides it and survives the save; a run saved before the table existed loads with the
+    stiffnesses it was trained with (twice [GC06]'s), so it re-simulates unchanged."""
+    from jaxgait.params import LEGACY_CONTACT, ContactParams
+    new = jconfig.build_config()
+    assert new.contact_params() == ContactParams() and ContactParams().ky_per_bw == 100.0
+    soft = jconfig.build_config(overrides={"contact": {"ky_per_bw": 50.0}})
+    back = jconfig.TrainConfig.from_dict(soft.to_dict())
+    assert back == soft and back.contact_params().ky_per_bw == 50.0
+    old = {k: v for k, v in new.to_dict().items() if k != "contact"}
+    legacy = jconfig.TrainConfig.from_dict(old).contact_params()
+    assert (legacy.ky_per_bw, legacy.kx_per_bw) == (200.0, 20.0)
+    assert legacy == ContactParams(**LEGACY_CONTACT)
+    assert legacy.vmax_y == ContactParams().vmax_y
+    sim = jeval.build_simulator(soft, t_final=0.01)
+    assert sim.statics.cp.ky_per_bw == 50.0
 
 
 def test_presets_valid_and_paper_numbers():
