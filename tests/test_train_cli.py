@@ -362,6 +362,7 @@ def test_init_from_starts_at_the_saved_genome(tiny_run, tmp_path, capsys):
     args = jtrain.build_parser().parse_args(["--preset", "hybrid", "--init-from", str(tiny_run),
                                              "--out", str(tmp_path / "new")])
     cfg, _ = jtrain.prepare(args)
+    same_contact = capsys.readouterr().err
     assert cfg.init_default
     spec = cfg.controller_spec()
     start = np.asarray(cfg.start_genome())
@@ -373,6 +374,14 @@ def test_init_from_starts_at_the_saved_genome(tiny_run, tmp_path, capsys):
         np.testing.assert_allclose(start[i:i + n], want, rtol=1e-6, err_msg=name)
         i += n
     assert not (start[:9] == 0).all()       # the hybrid preset's own s = 0 is replaced
+    # a start from a run on another ground contact says so (a warning line), the same does not
+    assert "contact" not in same_contact
+    soft = tmp_path / "soft.toml"
+    soft.write_text('preset = "hybrid"\n[contact]\nky_per_bw = 50.0\n')
+    jtrain.prepare(jtrain.build_parser().parse_args(["--config", str(soft), "--init-from", str(tiny_run),
+                                                     "--out", str(tmp_path / "new2")]))
+    err = capsys.readouterr().err
+    assert "warning" in err and "contact" in err and "ky_per_bw=50.0" in err
     assert "init-from" in run_bad(capsys, tmp_path, ["--init-from", str(tmp_path / "none"),
                                                      "--out", str(tmp_path / "r")])
     # the reflexes with one gene (sol_gf) share only the fixed theta_des with the paper's
