@@ -7,9 +7,10 @@ A config file holds any :class:`TrainConfig` field at top level, plus the tables
 ``[controller]`` (a :class:`jaxgait.controller.ControllerSpec`: ``parts``, ``clock``,
 ``genes``, ``[controller.options.PART]``, ``[controller.values]``, ``[controller.bounds]``),
 ``[cost]`` (:class:`jaxgait.params.CostParams`), ``[muscle]`` (scalar overrides of the muscle
-set), ``[contact]`` (:class:`jaxgait.params.ContactParams` fields), ``[sim]`` (:class:`jaxgait.params.SimParams` fields, ``dt``, ``t_final`` and
-``robust_samples`` included) and ``[ga]`` (the search: optimizer, population, generations, seed,
-the GA's and CMA-ES's settings, lo/hi; the same keys are accepted at top level, but not both).
+set), ``[contact]`` (:class:`jaxgait.params.ContactParams` fields), ``[sim]``
+(:class:`jaxgait.params.SimParams` fields, ``dt``, ``t_final`` and ``robust_samples`` included)
+and ``[ga]`` (the search: optimizer, population, generations, seed, the GA's and CMA-ES's
+settings, lo/hi; the same keys are accepted at top level, but not both).
 There is one default: the :class:`TrainConfig` field defaults are the default run, and a
 preset states only how it differs from them. Unknown keys are an error naming
 the key. ``lo`` and ``hi`` (optional) are a number or a list of ``genome_dim`` numbers; by
