@@ -206,22 +206,6 @@ def dense_excitation(profile, stride_time: float, ap: ActivationParams, factor: 
     return u
 
 
-def check_params(cp: CycleEstimationParams) -> None:
-    """ValueError naming the first bad field of ``cp``."""
-    ints = {"iterations": 0, "max_iter": 1, "warmup": 0}
-    for name, lo in ints.items():
-        v = getattr(cp, name)
-        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-            raise ValueError(f"CycleEstimationParams.{name} must be an integer >= {lo}, got {v!r}")
-    if not (0.0 < cp.relaxation <= 1.0):
-        raise ValueError(f"CycleEstimationParams.relaxation must be in (0, 1], got {cp.relaxation}")
-    for name in ("rho", "eps"):
-        if not (getattr(cp, name) > 0):
-            raise ValueError(f"CycleEstimationParams.{name} must be > 0, got {getattr(cp, name)}")
-    if not (cp.effort >= 0):
-        raise ValueError(f"CycleEstimationParams.effort must be >= 0, got {cp.effort}")
-
-
 def estimate_cycle(gait=None, mp: MuscleParams | None = None,
                    ap: ActivationParams = ActivationParams(),
                    ep: EstimationParams = EstimationParams(),
@@ -234,7 +218,7 @@ def estimate_cycle(gait=None, mp: MuscleParams | None = None,
 
     gait = load_gait() if gait is None else gait
     mp = muscle_set(DEFAULT_MUSCLES) if mp is None else mp
-    check_params(cp)
+    cp.check()
     est = activations.estimate_gait(gait, mp, ap, ep)
     T = gait.pct.shape[0] - 1
     h = gait.stride_time / T

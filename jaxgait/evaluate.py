@@ -194,8 +194,7 @@ def trajectory_metrics(summary, sim, index: int = 0) -> dict:
     return gaitmetrics.gait_metrics(
         pick("time"), pick("qpos"), pick("act"), pick("grf"), pick("alive"),
         body_weight=sim.statics.body_weight, ref_angles=np.asarray(sim.gait.angles),
-        emg_timing=load_emg_timing(), load_peak=pick("load_peak") if "load_peak" in traj else None,
-        **strike_rule(sim))
+        emg_timing=load_emg_timing(), load_peak=pick("load_peak"), **strike_rule(sim))
 
 
 def run_metrics(summary, sim, index: int = 0, *, cost_robust=None) -> dict:

@@ -667,3 +667,18 @@ class CycleEstimationParams:
     eps: float = 1e-6
     max_iter: int = 20000
     warmup: int = 1
+
+    def check(self) -> "CycleEstimationParams":
+        """Self, or a ValueError naming the first bad field."""
+        for name, lo in (("iterations", 0), ("max_iter", 1), ("warmup", 0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ValueError(f"CycleEstimationParams.{name} must be an integer >= {lo}, got {v!r}")
+        if not (0.0 < self.relaxation <= 1.0):
+            raise ValueError(f"CycleEstimationParams.relaxation must be in (0, 1], got {self.relaxation}")
+        for name in ("rho", "eps"):
+            if not (getattr(self, name) > 0):
+                raise ValueError(f"CycleEstimationParams.{name} must be > 0, got {getattr(self, name)}")
+        if not (self.effort >= 0):
+            raise ValueError(f"CycleEstimationParams.effort must be >= 0, got {self.effort}")
+        return self
