@@ -7,7 +7,7 @@ same torques come out energy-consistently if the force along the unit is F_max /
 its own F_max the CE-SE dynamics are identical and ρ r0 (F_max/ρ) F̃ = r0 F_max F̃. Exact where a
 muscle's ρ is the same at every joint it crosses (all but RF: hip 0.3, knee 0.5, where the knee's
 is used). Reports what issue 9 §2-§4 measure, for gh10 and this variant; writes nothing into the
-committed figures.
+committed figures. The variant is the muscle set "gh10_r0" (jaxgait.params.muscle_set).
 
     python experiments/gh10_path_force.py [--out DIR]   # DIR/{gh10,pf}/activations.json, figures
                                                         # (default /tmp/gh10_path_force); JSON on stdout
@@ -21,15 +21,12 @@ import sys
 import numpy as np
 
 from jaxgait import activations, consistency
-from jaxgait.params import GH10Geometry, muscle_set
+from jaxgait.params import gh10_rho_per_muscle, muscle_set
 
 
 def path_force_set():
-    """gh10 with F_max / ρ per muscle (ρ of the last joint it crosses)."""
-    base = muscle_set("gh10")
-    rho = np.asarray(GH10Geometry().rho)
-    rho_m = np.array([row[np.nonzero(row)[0][-1]] for row in rho])
-    return muscle_set("gh10", f_max=tuple(float(f) for f in np.asarray(base.f_max) / rho_m)), rho_m
+    """gh10 with F_max / ρ per muscle (ρ of the last joint it crosses): the "gh10_r0" set."""
+    return muscle_set("gh10_r0"), np.asarray(gh10_rho_per_muscle())
 
 
 def report(mp, out):

@@ -401,14 +401,14 @@ def run(data=None, out=DEFAULT_OUT, *, muscles: str | None = None, mp: MusclePar
     :data:`jaxgait.params.DEFAULT_MUSCLES`) unless ``mp`` is given. ``data``: a gait file for
     :func:`jaxgait.gaitdata.load_gait` (None: the embedded default); ``gait`` / ``emg`` may be
     given already loaded instead. The operating-range figure and ``operating_range`` of the
-    JSON hold every muscle set of :data:`jaxgait.params.MUSCLE_SETS`. ``cycle``: also the cycle
+    JSON hold both geometries (:data:`jaxgait.params.GEOMETRIES`) and the set in use. ``cycle``: also the cycle
     estimate (:mod:`jaxgait.cycle_estimate`, ~20 s): its activation's and excitation's EMG
     agreement under the same rule in ``cycle_estimate`` of the JSON, and ``fig4_activations_cycle.png``.
     """
     from pathlib import Path
 
     from . import gaitdata, io as jio, plotting
-    from .params import DEFAULT_MUSCLES, MUSCLE_SETS, muscle_set
+    from .params import DEFAULT_MUSCLES, GEOMETRIES, muscle_set, muscle_set_name
 
     if mp is None:
         mp = muscle_set(muscles or DEFAULT_MUSCLES)
@@ -429,9 +429,10 @@ def run(data=None, out=DEFAULT_OUT, *, muscles: str | None = None, mp: MusclePar
     trivial = trivial_baselines(gait.pct, emg, ep.active_fraction)
     fit = torque_fit(est)
     ranges, curves = {}, {}
-    for name in MUSCLE_SETS:
-        mp_k = mp if name == mp.geometry else muscle_set(name)
-        est_k = est if name == mp.geometry else estimate_gait(gait, mp_k, ap, ep)
+    set_name = muscle_set_name(mp)
+    for name in GEOMETRIES + ((set_name,) if set_name not in GEOMETRIES else ()):
+        mp_k = mp if name == set_name else muscle_set(name)
+        est_k = est if name == set_name else estimate_gait(gait, mp_k, ap, ep)
         ranges[name] = operating_range(est_k, mp_k)
         curves[name] = (np.asarray(est_k.l_ce[0], np.float64) / np.asarray(mp_k.l_opt),
                         np.asarray(est_k.a_raw[0], np.float64))
@@ -454,8 +455,8 @@ def run(data=None, out=DEFAULT_OUT, *, muscles: str | None = None, mp: MusclePar
                        "bounded QP per frame, then a = F_SE / (F_max f_v f_l) clipped to [delta, 1]) "
                        "and agreement of the right leg's profile with EMG on/off timing (Fig. 4).",
         "command": "python -m jaxgait.activations" + (f" --data {data}" if data is not None else "")
-                   + f" --muscles {mp.geometry}",
-        "muscles": mp.geometry,
+                   + f" --muscles {set_name}",
+        "muscles": set_name,
         "tendon_velocity": tv,
         "l_ce_rate": ("l_ce_dot = l_mtc_dot - l_se_dot, l_se_dot the time derivative of the estimated "
                       "l_SE(x*(theta(t), tau(t)))" if tv else "l_ce_dot = l_mtc_dot (the paper's l_se_dot ~ 0)"),
@@ -488,7 +489,7 @@ def run(data=None, out=DEFAULT_OUT, *, muscles: str | None = None, mp: MusclePar
                     "a = x / (f_l f_v) > 1",
             **ranges,
         },
-        "range_targets": range_targets(ranges[mp.geometry], fit),
+        "range_targets": range_targets(ranges[set_name], fit),
         "gamma": ep.gamma,
         "activation_params": {"delta": ap.delta, "beta": ap.beta, "tau_act": ap.tau_act},
     }
@@ -498,7 +499,7 @@ def run(data=None, out=DEFAULT_OUT, *, muscles: str | None = None, mp: MusclePar
         record["command"] += " --cycle"
     plotting.plot_activations(
         right, out / FIG_NAME, pct=gait.pct, emg=emg, toe_off_pct=gait.toe_off_pct,
-        title=f"Estimated activations, right leg, {mp.geometry} muscles (rule a > "
+        title=f"Estimated activations, right leg, {set_name} muscles (rule a > "
               f"{ep.active_fraction:g} x peak)\nmean EMG agreement {scores['mean']:.2f}; trivial: "
               f"never active {trivial['never_active']['mean']:.2f}, always active "
               f"{trivial['always_active']['mean']:.2f}")
@@ -513,7 +514,7 @@ def _cycle_record(gait, emg, mp, ap, ep, trivial, out) -> dict:
     """The ``cycle_estimate`` block of activations.json, and its Fig. 4 (written atomically)."""
     from . import plotting
     from .cycle_estimate import estimate_cycle
-    from .params import JOINT_NAMES, MUSCLE_NAMES
+    from .params import JOINT_NAMES, MUSCLE_NAMES, muscle_set_name
 
     ce = estimate_cycle(gait, mp, ap, ep)
     sa = agreement_scores(ce.a, gait.pct, emg, ep.active_fraction)
@@ -521,7 +522,7 @@ def _cycle_record(gait, emg, mp, ap, ep, trivial, out) -> dict:
     fit = ce.fit_rel_rms()
     plotting.plot_activations(
         ce.a, out / CYCLE_FIG_NAME, pct=gait.pct, emg=emg, toe_off_pct=gait.toe_off_pct,
-        title=f"Cycle estimate (activation dynamics), right leg, {mp.geometry} muscles (rule a > "
+        title=f"Cycle estimate (activation dynamics), right leg, {muscle_set_name(mp)} muscles (rule a > "
               f"{ep.active_fraction:g} x peak)\nmean EMG agreement {sa['mean']:.2f} (its excitation "
               f"{su['mean']:.2f}); trivial: never active {trivial['never_active']['mean']:.2f}, "
               f"always active {trivial['always_active']['mean']:.2f}")
@@ -539,7 +540,7 @@ def _cycle_record(gait, emg, mp, ap, ep, trivial, out) -> dict:
 
 
 def main(argv=None) -> int:
-    """``python -m jaxgait.activations [--data FILE] [--out DIR] [--muscles gh10|kimjo]``: the
+    """``python -m jaxgait.activations [--data FILE] [--out DIR] [--muscles gh10|kimjo|gh10_r0]``: the
     Fig. 4 reproduction and the operating-range report.
 
     Exit codes: 0 success; 2 bad input (unreadable or malformed ``--data``, bad arguments, an
@@ -565,7 +566,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", metavar="DIR", default=DEFAULT_OUT,
                         help=f"output directory (default: {DEFAULT_OUT})")
     parser.add_argument("--muscles", metavar="SET", default=DEFAULT_MUSCLES,
-                        help=f"muscle geometry: {' or '.join(MUSCLE_SETS)} (default: {DEFAULT_MUSCLES})")
+                        help=f"muscle set: {' or '.join(MUSCLE_SETS)} (default: {DEFAULT_MUSCLES})")
     parser.add_argument("--cycle", action="store_true",
                         help="also the cycle estimate (activation dynamics as constraints, ~20 s): "
                              "its EMG agreement in activations.json and fig4_activations_cycle.png")

@@ -10,7 +10,9 @@ A controller is a composition (:class:`jaxgait.control.base.Composite`) of parts
 * ``reserve``: ideal joint torques under a SIMBICON law (extension; a fallback, never a
   walking result);
 * ``reflex``: the muscle reflexes of [GH10] with neural delays, :mod:`jaxgait.control.reflex`;
-* ``initial``: initial-state offsets as genes (after SCONE), :mod:`jaxgait.control.initial`.
+* ``initial``: initial-state offsets as genes (after SCONE), :mod:`jaxgait.control.initial`;
+* ``prestim``: per-muscle constant excitations in stance and swing (after SCONE's per-state
+  C0), :mod:`jaxgait.control.prestim`.
 
 plus a gait clock (:mod:`jaxgait.control.clock`: ``free`` | ``reset`` | ``sync``).
 
@@ -46,14 +48,15 @@ from .control.clock import CLOCK_MODES, Clock
 def _part_classes():
     from .control.initial import InitialState
     from .control.paper import FeedForward, TrunkPD
+    from .control.prestim import PreStim
     from .control.reserve import Reserve
     from .control.reflex import Reflex
     from .control.tracking import Tracking
     return {"feedforward": FeedForward, "trunk": TrunkPD, "tracking": Tracking, "reserve": Reserve,
-            "reflex": Reflex, "initial": InitialState}
+            "reflex": Reflex, "initial": InitialState, "prestim": PreStim}
 
 
-PARTS = ("feedforward", "trunk", "tracking", "reserve", "reflex", "initial")
+PARTS = ("feedforward", "trunk", "tracking", "reserve", "reflex", "initial", "prestim")
 
 
 def _freeze(d) -> tuple:

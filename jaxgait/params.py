@@ -207,15 +207,40 @@ class GH10Geometry:
     )
 
 
+def gh10_rho_per_muscle() -> tuple[float, ...]:
+    """ρ of each muscle of :class:`GH10Geometry` (that of the last joint it crosses: knee for RF,
+    whose hip ρ differs; ankle for GAS, whose two agree)."""
+    return tuple(float([r for r in row if r][-1]) for row in GH10Geometry().rho)
+
+
 #: The muscle sets, by name (``--muscles``). "gh10" is the default of the CLIs and the Simulator.
-MUSCLE_SETS = ("gh10", "kimjo")
+MUSCLE_SETS = ("gh10", "kimjo", "gh10_r0")
 DEFAULT_MUSCLES = "gh10"
+#: The sets that differ in geometry (reported side by side by ``python -m jaxgait.activations``).
+GEOMETRIES = ("gh10", "kimjo")
+
+
+def muscle_set_name(mp: "MuscleParams") -> str:
+    """The name of the set that ``mp`` is (:data:`MUSCLE_SETS`), else its geometry + "+custom"."""
+    for name in MUSCLE_SETS:
+        if muscle_set(name) == mp:
+            return name
+    return f"{mp.geometry}+custom"
 
 
 def muscle_set(name: str, **overrides) -> "MuscleParams":
     """The :class:`MuscleParams` of a named muscle set, with scalar ``overrides``.
 
     * ``"kimjo"``: [KJ] Tables 1-2 as printed (two slips of Table 2 fixed, docs/parameters.md).
+    * ``"gh10_r0"``: ``"gh10"`` with [GH10]'s joint torques, kept energy-consistent. [GH10]
+      applies a muscle's force with the arm r0 cos(φ - φ_max) while its excursion is ρ r0 Δsin
+      (ρ lumps pennation and compliance); ``"gh10"`` keeps one arm, -∂l_MTC/∂θ = ρ r0 cos(...),
+      so its joint torques are ρ × [GH10]'s (SOL half as strong at the ankle). The same torques
+      as [GH10]'s come out of the one energy-consistent arm when the unit's force is F_max / ρ:
+      normalised to its own F_max the CE–SE dynamics are identical, and ρ r0 · (F_max / ρ) F̃ =
+      r0 F_max F̃. So this set is ``"gh10"`` with F_max / ρ per muscle (:func:`gh10_rho_per_muscle`;
+      exact for every muscle but RF, whose ρ is 0.3 at the hip and 0.5 at the knee: the knee's
+      is used). [not in the sources] the reading of [GH10]'s torque law as a force scale.
     * ``"gh10"``: [GH10]'s geometry (:class:`GH10Geometry`) and [GC06]'s F_max, l_opt, l_slack,
       v_max (SOL 6 l_opt/s, the others 12), RF and BFSH of [SG15]. Table 1 of [KJ] agrees with
       [GC06] on every l_opt and l_slack except BFSH's l_opt (0.13 m; [SG15] 0.12 m) and on
@@ -235,6 +260,10 @@ def muscle_set(name: str, **overrides) -> "MuscleParams":
             ce_solver="backward_euler",
         )
         return MuscleParams(**{**base, **overrides})
+    if name == "gh10_r0":
+        gh10 = muscle_set("gh10")
+        f_max = tuple(float(f) / r for f, r in zip(gh10.f_max, gh10_rho_per_muscle()))
+        return dataclasses.replace(gh10, **{"f_max": f_max, **overrides})
     raise ValueError(f"unknown muscle geometry {name!r} (choose from {', '.join(MUSCLE_SETS)})")
 
 

@@ -71,8 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", default=None, help="TOML or JSON config file")
     p.add_argument("--optimizer", default=None, metavar="ga|cmaes",
                    help="search: the paper's GA or CMA-ES (default: the preset's)")
-    p.add_argument("--muscles", default=None, metavar="gh10|kimjo",
-                   help="muscle geometry (default: the preset's; gh10 physiological, kimjo = [KJ] Table 2)")
+    p.add_argument("--muscles", default=None, metavar="gh10|kimjo|gh10_r0",
+                   help="muscle set (default: the preset's; gh10 physiological, kimjo = [KJ] Table 2, "
+                        "gh10_r0 = gh10 with [GH10]'s joint torques)")
     p.add_argument("--feedforward", default=None, metavar="frame|cycle",
                    help="the paper controller's feed-forward: frame (the paper's estimate, a fed as u; "
                         "default) or cycle (the cycle estimate's excitation, not in the paper)")
@@ -236,11 +237,18 @@ def _duration(seconds: float) -> str:
 
 def timing_line(per_generation: float, compile_s: float, start: int, total: int) -> str:
     """The one stderr line after the first generation of this session (which began at generation
-    ``start`` of ``total``): measured seconds per generation, expected GA time on this machine."""
+    ``start`` of ``total``): measured seconds per generation, expected GA time on this machine.
+
+    The expectation is a lower bound when the search starts far from a walker: a generation's
+    rollouts stop once all its individuals have fallen (the early exit), so generations slow
+    down, up to the whole horizon each, as more individuals walk (the default run on a 2-core Xeon:
+    1.6 s for the first generation, a median of 5.6 s and up to 9.4 s later, 209 s in all where
+    the first generation's pace predicts 64 s)."""
     n = total - start
     return (f"{PROG}: {per_generation:.2f} s per generation on this machine (compilation "
             f"{compile_s:.1f} s): expected GA time {_duration(compile_s + n * per_generation)} "
-            f"for {n} generation(s), about {_duration((n - 1) * per_generation)} left")
+            f"for {n} generation(s), about {_duration((n - 1) * per_generation)} left at this "
+            f"pace (generations slow down as more individuals walk the whole horizon)")
 
 
 def run_ga(sim, cfg: TrainConfig, params, state, hist: dict, out: Path, n_devices: int, *,

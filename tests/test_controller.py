@@ -210,3 +210,37 @@ def test_fall_rules(statics):
     assert bool(fell_over(statics, st, ok.at[4].set(knee_max), jnp.array([0.0, y0])))
     knee_in = math.radians(statics.jl.knee[1] + statics.sp.joint_margin_deg - 1.0)
     assert not bool(fell_over(statics, st, ok.at[4].set(knee_in), jnp.array([0.0, y0])))
+
+
+def test_prestim_constants_follow_each_legs_contact_and_add_to_the_reflex():
+    from jaxgait.control.prestim import PreStim
+    part = PreStim(muscles=("TA", "soleus"))
+    assert [p.name for p in part.params] == ["c0_stance_TA", "c0_swing_TA", "c0_stance_SOL",
+                                             "c0_swing_SOL"]
+    assert all((p.default, p.lo) == (0.0, 0.0) and p.hi > 0 for p in part.params)
+    p = {"c0_stance_TA": jnp.asarray(0.3), "c0_swing_TA": jnp.asarray(0.1),
+         "c0_stance_SOL": jnp.asarray(0.05), "c0_swing_SOL": jnp.asarray(0.0)}
+    s = sensors(contact=jnp.array([True, False]))
+    _, d = part.step(p, part.init(p, s, ENV), s, ENV)
+    expect = np.zeros((2, 9))
+    expect[0, 4], expect[1, 4], expect[0, 5] = 0.3, 0.1, 0.05      # TA = 4, SOL = 5
+    np.testing.assert_allclose(np.asarray(d.u), expect, rtol=1e-6)
+    assert np.all(np.asarray(d.tau) == 0.0)
+    # composed with the reflex: the genome is the reflex's genes then the two constants, and
+    # the drive is the reflex's plus the constants (here with the constants at 0.2 / 0.4)
+    spec = ControllerSpec.from_dict({"parts": ["reflex", "prestim"], "genes": "ALL"})
+    n = len(Reflex().params)
+    assert spec.genome_dim == n + 2 and spec.gene_names()[n:] == ["c0_stance_TA", "c0_swing_TA"]
+    g = jnp.asarray(np.concatenate([spec.default_genome()[:n], [0.2, 0.4]]), jnp.float32)
+    pd = spec.param_dict(g)
+    both, tb = spec.build(), tables()
+    _, d_both = both.step(pd, both.init(pd, s, ENV, tb), s, ENV, tb)
+    r = Reflex()
+    _, d_r = r.step(pd, r.init(pd, s, ENV, tb), s, ENV, tb)
+    diff = np.asarray(d_both.u - d_r.u)
+    np.testing.assert_allclose(diff[:, 4], [0.2, 0.4], rtol=1e-6)
+    assert np.all(np.delete(diff, 4, axis=1) == 0.0)
+    for bad in ({"muscles": ["TA", "tibialis_anterior"]}, {"muscles": ["toe"]}, {"muscles": []}):
+        with pytest.raises(ValueError):
+            ControllerSpec.from_dict({"parts": ["reflex", "prestim"], "genes": "ALL",
+                                      "options": {"prestim": bad}})

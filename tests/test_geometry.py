@@ -94,7 +94,7 @@ def test_anatomical_action_over_the_gait_range(name, gait_box):
     crosses = A != 0
     np.testing.assert_array_equal(M[:, ~crosses], 0.0)
     wrong = (M * A[None] <= 0.0) & crosses[None]                        # (n, 9, 3)
-    if name == "gh10":
+    if mp.geometry == "gh10":
         assert not wrong.any()
         assert (M * A[None])[:, crosses].min() > 1e-3
         return
@@ -102,6 +102,42 @@ def test_anatomical_action_over_the_gait_range(name, gait_box):
     assert set(zip(m_idx.tolist(), j_idx.tolist())) == {(6, 1), (7, 1), (8, 1)}
     assert np.all(gait_box[n_idx, 1] <= 0.0)
     assert not wrong[gait_box[:, 1] > 0.0].any()
+
+
+def test_gh10_r0_makes_gh10s_joint_torques_with_the_energy_consistent_arm(gait_box):
+    """The "gh10_r0" set's M(θ) F_max equals [GH10]'s torque law at full force, written here
+    from the geometry table: A r0 F_max at the hip, A r0 cos(φ - φ_max) F_max at the knee and
+    ankle (φ [GH10]'s interior angle), F_max [GC06]'s ("gh10"). Exact for every muscle and
+    joint but RF's hip, whose ρ (0.3) is not the knee's (0.5) that scales its force: there the
+    torque is 0.3 / 0.5 of [GH10]'s. "gh10" itself makes ρ times [GH10]'s torque."""
+    from jaxgait.params import GH10Geometry
+    geo = GH10Geometry()
+    r0, rho = np.asarray(geo.r0), np.asarray(geo.rho)
+    phi_max = np.deg2rad(np.asarray(geo.phi_max_deg))
+    A = ANATOMICAL_ACTION.astype(np.float64)
+    th = gait_box.astype(np.float64)
+    phi = np.array([np.pi, np.pi, np.pi / 2]) - th                       # (n, 3)
+    cos = np.concatenate([np.ones((th.shape[0], 9, 1)),
+                          np.cos(phi[:, None, 1:] - phi_max[None, :, 1:])], axis=2)
+    tau_gh10 = A * r0 * cos * np.asarray(GH10.f_max)[None, :, None]      # (n, 9, 3), N·m
+    r0_set = muscle_set("gh10_r0")
+    assert r0_set.geometry == "gh10" and r0_set.l_opt == GH10.l_opt and r0_set.l_slack == GH10.l_slack
+    with jax.enable_x64(True):
+        M = np.asarray(jax.vmap(lambda t: muscles.moment_arms(t, r0_set))(jnp.asarray(th)))
+        M_gh10 = np.asarray(jax.vmap(lambda t: muscles.moment_arms(t, GH10))(jnp.asarray(th)))
+    tau = M * np.asarray(r0_set.f_max)[None, :, None]
+    expect = tau_gh10.copy()
+    rf = MUSCLE_NAMES.index("rectus_femoris")
+    expect[:, rf, 0] *= 0.3 / 0.5
+    np.testing.assert_allclose(tau, expect, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(M_gh10 * np.asarray(GH10.f_max)[None, :, None],
+                               tau_gh10 * rho[None], rtol=1e-9, atol=1e-9)
+    assert np.abs(tau_gh10).max() > 100.0
+    from jaxgait.config import build_config
+    from jaxgait.params import muscle_set_name
+    assert build_config(overrides={"muscles": "gh10_r0"}).muscle_params() == r0_set
+    assert [muscle_set_name(muscle_set(n)) for n in MUSCLE_SETS] == list(MUSCLE_SETS)
+    assert muscle_set_name(muscle_set("gh10", width=0.5)) == "gh10+custom"
 
 
 # --------------------------------------------------------------------------------------------
