@@ -59,7 +59,7 @@ from typing import Any
 import numpy as np
 
 from .controller import ControllerSpec, is_legacy, spec_from_legacy
-from .params import (FEEDFORWARDS, LEGACY_CONTACT, MUSCLE_SETS, PAPER_S, ContactParams, CostParams,  # noqa: F401
+from .params import (FEEDFORWARDS, LEGACY_CONTACT, MUSCLE_SETS, NORMAL_LAWS, PAPER_S, ContactParams, CostParams,  # noqa: F401
                      MuscleParams, SimParams, muscle_set)
 
 N_S = 9
@@ -482,9 +482,18 @@ def _coerce(values: dict) -> dict:
             raise ConfigError(f"crossover must be 'sbx' or 'blx', got {v!r}")
         elif k == "cost":
             out[k] = {kk: _number(f"cost.{kk}", vv) for kk, vv in v.items()}
-        elif k in ("muscle", "contact"):
+        elif k == "muscle":
             out[k] = {kk: _number(f"{k}.{kk}", vv) for kk, vv in v.items()}
+        elif k == "contact":
+            out[k] = {kk: (_choice("contact.normal_law", vv, NORMAL_LAWS) if kk == "normal_law"
+                           else _number(f"{k}.{kk}", vv)) for kk, vv in v.items()}
     return out
+
+
+def _choice(name: str, v, choices) -> str:
+    if not isinstance(v, str) or v not in choices:
+        raise ConfigError(f"{name} must be one of {', '.join(choices)}, got {v!r}")
+    return v
 
 
 def _sim_value(k: str, v):

@@ -6,6 +6,8 @@ one contact point at the heel and one at the ball of each foot, with constants i
 :class:`jaxgait.params.ContactParams`:
 
     vertical      F_y = k_y d (1 - ẏ / v_max,y),  d = penetration depth ≥ 0, F_y ≥ 0
+                  (or, ``normal_law = "hunt_crossley"``, F_y = (k d)^{3/2} (1 - 3/2 c ẏ), the
+                  Hunt-Crossley law as Hyfydy / SCONE use it; :class:`ContactParams`)
     stiction      F_s = -k_x Δx (1 + sgn(Δx) ẋ / v_max,x),  Δx = x - x_0 (x_0: touchdown anchor)
     sliding       F_d = -μ_slide F_y tanh(ẋ / v_lim)
 
@@ -35,6 +37,17 @@ def penetration(y, cp: ContactParams = ContactParams()):
     return s * jax.nn.softplus(-y / s)
 
 
+def normal_force(d, vy, body_weight, cp: ContactParams = ContactParams()):
+    """F_y (N) of points at penetration d (m) and vertical velocity ẏ (m/s, up +), by
+    ``cp.normal_law``: "gh10" k_y d (1 - ẏ / v_max,y); "hunt_crossley" (k d)^{3/2} (1 - 3/2 c ẏ);
+    both clipped at 0 (the ground only pushes)."""
+    if cp.normal_law == "hunt_crossley":
+        f = (cp.hc_stiffness * d) ** 1.5 * (1.0 - 1.5 * cp.hc_damping * vy)
+    else:
+        f = cp.ky_per_bw * body_weight * d * (1.0 - vy / cp.vmax_y)
+    return jnp.maximum(f, 0.0)
+
+
 def contact_forces(pos, vel, anchor, body_weight, cp: ContactParams = ContactParams()):
     """Ground reaction forces on the contact points.
 
@@ -46,10 +59,9 @@ def contact_forces(pos, vel, anchor, body_weight, cp: ContactParams = ContactPar
     Returns:
       force (4, 2) (F_x, F_y) on the points (N), and the stick weight w (4,).
     """
-    ky = cp.ky_per_bw * body_weight
     kx = cp.kx_per_bw * body_weight
     d = penetration(pos[:, 1], cp)
-    fy = jnp.maximum(ky * d * (1.0 - vel[:, 1] / cp.vmax_y), 0.0)
+    fy = normal_force(d, vel[:, 1], body_weight, cp)
     dx = pos[:, 0] - anchor
     f_stick = -kx * dx * (1.0 + jnp.tanh(dx / 1e-4) * vel[:, 0] / cp.vmax_x)
     f_slide = -cp.mu_slide * fy * jnp.tanh(vel[:, 0] / cp.v_lim)

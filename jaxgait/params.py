@@ -336,6 +336,10 @@ class JointLimitParams:
     damping: float = 5.7      # N·m·s/rad
 
 
+#: The vertical ground-contact laws (ContactParams.normal_law).
+NORMAL_LAWS = ("gh10", "hunt_crossley")
+
+
 @dataclass(frozen=True)
 class ContactParams:
     """Ground contact of [KJ] §2.2 ("nonlinear spring-damper without slipping; dynamic friction
@@ -369,11 +373,29 @@ class ContactParams:
     slip_smooth: float = 0.05
     #: Penetration smoothing length (m) of the softplus used for Δy (gradients at touchdown).
     pen_smooth: float = 2e-4
+    #: The vertical law: "gh10" (above, the default) or "hunt_crossley" [not in paper]:
+    #: F_y = (k d)^{3/2} (1 - 3/2 c ẏ), the Hunt-Crossley law (Hunt & Crossley 1975) in the
+    #: form of Hyfydy (SCONE's engine; hyfydy-doc user manual, "contact_force_hunt_crossley",
+    #: whose k_hfd = ((4/3) √r k_OpenSim)^{2/3} folds the sphere radius into k). The horizontal
+    #: stick/slip law above is kept with either.
+    normal_law: str = "gh10"
+    #: k (N^{2/3}/m) of "hunt_crossley": SCONE's Hyfydy models give ground and foot spheres the
+    #: material stiffness 11006.4, and Hyfydy combines two materials as k1 k2 / (k1 + k2), so a
+    #: foot sphere on the ground has k = 5503.2 (one point carrying 1 BW of 70 kg sinks 1.4 cm).
+    hc_stiffness: float = 5503.2
+    #: c (s/m) of "hunt_crossley": the same models' material damping 1 (Hyfydy combines two as
+    #: the mean).
+    hc_damping: float = 1.0
 
     def check(self) -> "ContactParams":
         """Self, or a ValueError naming the first constant out of its range."""
+        if self.normal_law not in NORMAL_LAWS:
+            raise ValueError(f"contact.normal_law must be one of {', '.join(NORMAL_LAWS)}, "
+                             f"got {self.normal_law!r}")
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if f.name == "normal_law":
+                continue
             if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (math.isfinite(v) and v > 0):
                 raise ValueError(f"contact.{f.name} must be a finite number > 0, got {v!r}")
         if not 0 < self.mu_slide <= self.mu_stick:
@@ -386,7 +408,7 @@ class ContactParams:
 #: constants as they were then, which are today's; see ContactParams).
 LEGACY_CONTACT = {"ky_per_bw": 2.0 / 0.01, "kx_per_bw": 2.0 / 0.1, "vmax_y": 0.03, "vmax_x": 0.03,
                   "mu_stick": 0.9, "mu_slide": 0.8, "v_lim": 0.01, "slip_smooth": 0.05,
-                  "pen_smooth": 2e-4}
+                  "pen_smooth": 2e-4, "normal_law": "gh10"}
 
 
 @dataclass(frozen=True)

@@ -252,3 +252,57 @@ def test_no_horizontal_force_above_the_ground():
         fx, fy, _ = _forces(0.1, xdot=xd, x=dx, anchor=0.0)
         assert fy == 0.0
         assert abs(fx) < 1e-6, (dx, xd, fx)
+
+
+# --------------------------------------------------------------------------------------------
+# The Hunt-Crossley normal law (ContactParams.normal_law = "hunt_crossley")
+# --------------------------------------------------------------------------------------------
+
+HC = ContactParams(normal_law="hunt_crossley")
+#: The law without the touchdown smoothing (σ = 1 µm instead of 0.2 mm, which is not small next
+#: to the sub-millimetre depths of a slow bounce).
+HC_SHARP = ContactParams(normal_law="hunt_crossley", pen_smooth=1e-6)
+
+
+def _bounce(v_in, m=70.0, dt=5e-6, t_end=0.6):
+    """A mass m on one contact point, arriving at the ground at v_in (m/s, downwards) without
+    gravity; semi-implicit Euler in float64. Returns the velocity after it has left the ground
+    (its height back at +20 µm, where the force is < 1e-9 N) and the deepest point."""
+    def one(c, _):
+        y, v = c
+        pos = jnp.stack([jnp.zeros(1), jnp.full(1, y)], -1)
+        vel = jnp.stack([jnp.zeros(1), jnp.full(1, v)], -1)
+        f, _ = contact.contact_forces(pos, vel, jnp.zeros(1), BW, HC_SHARP)
+        v = v + dt * f[0, 1] / m
+        return (y + dt * v, v), (y + dt * v, v)
+
+    with jax.enable_x64(True):
+        _, (ys, vs) = jax.jit(lambda v0: jax.lax.scan(one, (jnp.float64(2e-5), v0), None,
+                                                      length=int(round(t_end / dt))))(jnp.float64(-v_in))
+    ys, vs = np.asarray(ys), np.asarray(vs)
+    out = np.nonzero((ys > 2e-5) & (vs > 0))[0]
+    assert out.size, "the point never left the ground"
+    return float(vs[out[0]]), float(-ys.min())
+
+
+@pytest.mark.parametrize("v_in", [0.003, 0.01])
+def test_hunt_crossley_restitution_and_static_depth(v_in):
+    """Hunt & Crossley (1975): F = (k d)^{3/2} (1 + 3/2 c ḋ) loses energy so that the
+    coefficient of restitution is e ≈ 1 - c v_in for small c v_in (the relation Simbody and
+    Hyfydy state for their dissipation c, s/m): checked to 2 % of 1 - e at c v_in ≤ 0.01,
+    which a damping term without the 3/2 (1 - e ≈ 2/3 c v) would miss by 33 %. Without damping the depth at
+    the deepest point is the undamped energy balance, 2/5 k^{3/2} d^{5/2} = ½ m v²; and a
+    point carrying a weight W rests at d = W^{2/3} / k."""
+    v_out, depth = _bounce(v_in)
+    e = v_out / v_in
+    assert 0.0 < e < 1.0
+    assert (1.0 - e) / (HC.hc_damping * v_in) == pytest.approx(1.0, rel=0.02)
+    k, m = HC.hc_stiffness, 70.0
+    d_undamped = (1.25 * m * v_in ** 2 / k ** 1.5) ** 0.4
+    assert depth < d_undamped and depth > 0.9 * d_undamped
+    W = 686.0
+    f = _forces(-W ** (2 / 3) / k, cp=HC)[1]
+    assert f == pytest.approx(W, rel=1e-3)
+    # the force never pulls, and is nil above the ground; the [GH10] law is the default
+    assert _forces(-0.005, ydot=1.0, cp=HC)[1] == 0.0 and _forces(0.1, cp=HC)[1] == 0.0
+    assert ContactParams().normal_law == "gh10"

@@ -82,6 +82,10 @@ def test_bad_flags(capsys, tmp_path, argv, needle):
     ("contact_key.toml", "[contact]\nky = 100.0\n", "contact.ky"),
     ("contact_negative.toml", "[contact]\nky_per_bw = -100.0\n", "contact.ky_per_bw"),
     ("contact_friction.toml", "[contact]\nmu_slide = 1.2\n", "mu_slide"),
+    ("contact_law.toml", "[contact]\nnormal_law = \"hunt-crossley\"\n", "contact.normal_law"),
+    ("contact_law_number.toml", "[contact]\nnormal_law = 1.0\n", "contact.normal_law"),
+    ("contact_hc_stiffness.toml", "[contact]\nnormal_law = \"hunt_crossley\"\nhc_stiffness = 0.0\n",
+     "contact.hc_stiffness"),
 ])
 def test_bad_config_files(capsys, tmp_path, name, text, needle):
     cfg = tmp_path / name
