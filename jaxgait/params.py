@@ -379,12 +379,13 @@ class ContactParams:
     #: whose k_hfd = ((4/3) √r k_OpenSim)^{2/3} folds the sphere radius into k). The horizontal
     #: stick/slip law above is kept with either.
     normal_law: str = "gh10"
-    #: k (N^{2/3}/m) of "hunt_crossley": SCONE's Hyfydy models give ground and foot spheres the
-    #: material stiffness 11006.4, and Hyfydy combines two materials as k1 k2 / (k1 + k2), so a
-    #: foot sphere on the ground has k = 5503.2 (one point carrying 1 BW of 70 kg sinks 1.4 cm).
+    #: k (N^{2/3}/m) of "hunt_crossley": the ``default_material`` of SCONE's Hyfydy models
+    #: (stiffness 11006.4, damping 1; seen in an HSA13T model file) taken for both the ground
+    #: and the foot point; Hyfydy combines two materials as k1 k2 / (k1 + k2), so k = 5503.2
+    #: (one point carrying 1 BW of 70 kg sinks 1.4 cm). [not verified] which material H0918's
+    #: foot spheres use.
     hc_stiffness: float = 5503.2
-    #: c (s/m) of "hunt_crossley": the same models' material damping 1 (Hyfydy combines two as
-    #: the mean).
+    #: c (s/m) of "hunt_crossley": that material's damping 1 (Hyfydy combines two as the mean).
     hc_damping: float = 1.0
 
     def check(self) -> "ContactParams":

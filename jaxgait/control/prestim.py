@@ -16,9 +16,11 @@ that is *before* the reflex's SOL→TA inhibition acts on the sum, so a tonic st
 the soleus loads (mid-stance) and is left at the loading response. No state; defaults 0 (the
 composition then behaves as without the part).
 
-Why (issue 10, docs/results.md §0.9): the default walker's forefoot slaps down 26 ms after heel
-strike, faster than the TA's 20 ms length reflex plus activation can answer; the human TA is
+Why (issue 10, docs/results.md §0.9): the default walker's forefoot slaps down 14 ms after heel
+strike, faster than the TA's 20 ms length reflex plus activation can answer, while the human TA is
 active from late swing through the loading response (Perry 1992, the project's EMG timing).
+Measured there: a full tonic TA halves the forefoot's landing speed at best, and the searches
+left the TA constants near 0.
 """
 from __future__ import annotations
 
@@ -29,6 +31,7 @@ import jax.numpy as jnp
 from ..params import MUSCLE_NAMES
 from ..params import MUSCLE_SHORT as ABBREV
 from .base import Drive, Param
+
 #: Bounds of every constant (excitation units).
 C0_MAX = 0.5
 
