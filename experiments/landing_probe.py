@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT / "experiments"))
 
 import numpy as np  # noqa: E402
 
-from touchdown import touchdowns  # noqa: E402
+from touchdown import trajectory_touchdowns  # noqa: E402
 
 DEFAULT_CASES = ("ta_half=TA:stance:0.5,TA:swing:0.5", "ta_full=TA:stance:1,TA:swing:1",
                  "ta_stance_full=TA:stance:1", "vas_stance=VAS:stance:0.4")
@@ -60,17 +60,12 @@ def parse_case(text: str) -> tuple[str, dict]:
 
 
 def landing_rows(tr: dict, st, skip: float) -> list[dict]:
-    """Touchdown rows of one recorded trajectory (numpy dict) with the angles and the double
-    support added."""
-    import jax
-    import jax.numpy as jnp
-
-    from jaxgait import body
+    """Touchdown rows of one recorded trajectory (numpy dict, touchdown.trajectory_touchdowns)
+    with the knee angle and the double support added."""
     alive = tr["alive"].astype(bool)
-    t, q, load = tr["time"][alive], tr["qpos"][alive], tr["load_peak"][alive]
-    pts = np.asarray(jax.vmap(lambda x: body.contact_points(st.geom, x, st.hip_height))(jnp.asarray(q)))
-    ankle, knee = np.degrees(q[:, [5, 8]]), np.degrees(q[:, [4, 7]])
-    rows = touchdowns(t, pts[:, :, 1], load, ankle, st.body_weight, skip)
+    t, load = tr["time"][alive], tr["load_peak"][alive]
+    knee = np.degrees(tr["qpos"][alive][:, [4, 7]])
+    rows = trajectory_touchdowns(tr, st, skip)
     dt = float(t[1] - t[0])
     for r in rows:
         k = int(np.argmin(np.abs(t - r["t_s"])))

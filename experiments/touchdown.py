@@ -58,6 +58,22 @@ def touchdowns(time, heights, loads, ankle_deg, body_weight: float, skip: float)
     return rows
 
 
+def trajectory_touchdowns(tr: dict, st, skip: float) -> list[dict]:
+    """:func:`touchdowns` of one recorded trajectory (numpy dict of ``Simulator.evaluate(...,
+    record=True).trajectory`` for one individual), over its frames while alive; ``st`` the
+    simulator's Statics."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxgait import body
+    alive = tr["alive"].astype(bool)
+    pts = np.asarray(jax.vmap(lambda q: body.contact_points(st.geom, q, st.hip_height))(
+        jnp.asarray(tr["qpos"][alive])))
+    ankle = np.degrees(tr["qpos"][alive][:, [5, 8]])
+    return touchdowns(tr["time"][alive], pts[:, :, 1], tr["load_peak"][alive], ankle,
+                      st.body_weight, skip)
+
+
 def summary(rows: list[dict]) -> dict:
     out = {}
     for kind in ("heel", "ball"):
@@ -76,7 +92,7 @@ def main(argv=None) -> int:
     p.add_argument("--frame-ms", type=float, default=1.0)
     p.add_argument("--out", default=None)
     a = p.parse_args(argv)
-    from jaxgait import body, evaluate, io as jio
+    from jaxgait import evaluate, io as jio
     try:
         _, genome, cfg = evaluate.read_result(a.run)
     except Exception as e:          # a missing or malformed run: one line, exit 2
@@ -89,8 +105,6 @@ def main(argv=None) -> int:
         print(f"touchdown: error: need --seconds > --skip >= 0 and --frame-ms a multiple of "
               f"dt x substeps = {sp.dt * sp.substeps * 1e3:g} ms", file=sys.stderr)
         return 2
-    import jax
-    import jax.numpy as jnp
     try:
         sim = evaluate.build_simulator(cfg, evaluate.load_gait_data(cfg.data), t_final=a.seconds,
                                        sim_overrides={"decimation": int(round(dec))})
@@ -103,12 +117,7 @@ def main(argv=None) -> int:
     if alive.sum() < 3:
         print(f"touchdown: error: {a.run} falls within {a.frame_ms * 3:g} ms", file=sys.stderr)
         return 2
-    st = sim.statics
-    pts = np.asarray(jax.vmap(lambda q: body.contact_points(st.geom, q, st.hip_height))(
-        jnp.asarray(tr["qpos"])))
-    ankle = np.degrees(tr["qpos"][:, [5, 8]])
-    rows = touchdowns(tr["time"][alive], pts[alive, :, 1], tr["load_peak"][alive], ankle[alive],
-                      st.body_weight, a.skip)
+    rows = trajectory_touchdowns(tr, sim.statics, a.skip)
     record = {"run": str(a.run), "seconds": a.seconds, "skip_s": a.skip, "frame_ms": a.frame_ms,
               "contact": vars(cfg.contact_params()), "fell_at_s": None if alive.all() else
               float(tr["time"][~alive][0]), "summary": summary(rows), "touchdowns": rows,

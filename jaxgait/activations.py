@@ -495,7 +495,7 @@ def run(data=None, out=DEFAULT_OUT, *, muscles: str | None = None, mp: MusclePar
     }
     out.mkdir(parents=True, exist_ok=True)
     if cycle:
-        record["cycle_estimate"] = _cycle_record(gait, emg, mp, ap, ep, trivial, out)
+        record["cycle_estimate"] = _cycle_record(gait, emg, mp, ap, ep, trivial, out, set_name)
         record["command"] += " --cycle"
     plotting.plot_activations(
         right, out / FIG_NAME, pct=gait.pct, emg=emg, toe_off_pct=gait.toe_off_pct,
@@ -510,11 +510,11 @@ def run(data=None, out=DEFAULT_OUT, *, muscles: str | None = None, mp: MusclePar
     return record
 
 
-def _cycle_record(gait, emg, mp, ap, ep, trivial, out) -> dict:
+def _cycle_record(gait, emg, mp, ap, ep, trivial, out, set_name: str) -> dict:
     """The ``cycle_estimate`` block of activations.json, and its Fig. 4 (written atomically)."""
     from . import plotting
     from .cycle_estimate import estimate_cycle
-    from .params import JOINT_NAMES, MUSCLE_NAMES, muscle_set_name
+    from .params import JOINT_NAMES, MUSCLE_NAMES
 
     ce = estimate_cycle(gait, mp, ap, ep)
     sa = agreement_scores(ce.a, gait.pct, emg, ep.active_fraction)
@@ -522,7 +522,7 @@ def _cycle_record(gait, emg, mp, ap, ep, trivial, out) -> dict:
     fit = ce.fit_rel_rms()
     plotting.plot_activations(
         ce.a, out / CYCLE_FIG_NAME, pct=gait.pct, emg=emg, toe_off_pct=gait.toe_off_pct,
-        title=f"Cycle estimate (activation dynamics), right leg, {muscle_set_name(mp)} muscles (rule a > "
+        title=f"Cycle estimate (activation dynamics), right leg, {set_name} muscles (rule a > "
               f"{ep.active_fraction:g} x peak)\nmean EMG agreement {sa['mean']:.2f} (its excitation "
               f"{su['mean']:.2f}); trivial: never active {trivial['never_active']['mean']:.2f}, "
               f"always active {trivial['always_active']['mean']:.2f}")
