@@ -604,13 +604,22 @@ class SimParams:
     #: Steps per chunk of the early-exit rollout (the GA cost stops once every individual of
     #: the batch has fallen, checked every ``chunk`` steps).
     chunk: int = 400
+    #: Steps per ``jax.checkpoint`` segment of the differentiable rollout [not in paper]
+    #: (``Simulator.cost_fn(early_exit=False)``, the path of ``jax.grad`` and ``--refine-steps``):
+    #: reverse mode then stores one state per segment and recomputes a segment's steps while it
+    #: runs backward through it, so its memory grows like n_steps / remat_chunk states plus
+    #: remat_chunk steps of residuals, instead of n_steps steps of residuals, for about one more
+    #: forward pass of compute (checkpointing, Griewank & Walther 2000, *ACM TOMS* 26(1):19-45;
+    #: ``jax.checkpoint``). The value is the plain rollout's up to float round-off (the nested scan
+    #: fuses differently: 1 ulp of the cost in a 0.2 s test). 0 = no checkpointing.
+    remat_chunk: int = 400
 
     def check(self) -> None:
         """ValueError (one line) on a choice the rollout does not know (integrator,
         robust_reduce, robust_design), a robust push without a valid window, or a ``substeps``
         that is not an integer >= 1 or, when > 1, is not with the implicit integrator or does not
-        divide t_final / dt, ``decimation`` and ``chunk``. Called by the config's validation,
-        ``evaluate`` and the Simulator."""
+        divide t_final / dt, ``decimation``, ``chunk`` and ``remat_chunk`` (an integer >= 0).
+        Called by the config's validation, ``evaluate`` and the Simulator."""
         for name, allowed in (("integrator", ("implicit", "mjx_euler")), ("robust_reduce", ("max", "mean")),
                               ("robust_design", ("golden", "axes"))):
             if getattr(self, name) not in allowed:
@@ -620,12 +629,16 @@ class SimParams:
         n = self.substeps
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ValueError(f"sim.substeps must be an integer >= 1, got {n!r}")
+        r = self.remat_chunk
+        if isinstance(r, bool) or not isinstance(r, int) or r < 0:
+            raise ValueError(f"sim.remat_chunk must be an integer >= 0, got {r!r}")
         if n == 1:
             return
         if self.integrator != "implicit":
             raise ValueError(f"sim.substeps = {n} needs the \"implicit\" integrator, got {self.integrator!r}")
         n_steps = int(round(self.t_final / self.dt))
-        for name, v in (("t_final / dt", n_steps), ("decimation", self.decimation), ("chunk", self.chunk)):
+        for name, v in (("t_final / dt", n_steps), ("decimation", self.decimation), ("chunk", self.chunk),
+                        ("remat_chunk", self.remat_chunk)):
             if v % n:
                 raise ValueError(f"sim.substeps = {n} must divide {name} = {v}")
 

@@ -534,6 +534,8 @@ def rollout_one(st: Statics, mx, data0, genome, tables: Tables, q0_legs, qd0_leg
     if not record:
         if early_exit:
             state = _chunked(one, state, n_steps // n, st.sp.chunk // n)
+        elif st.sp.remat_chunk:
+            state = _checkpointed(one, state, n_steps // n, st.sp.remat_chunk // n)
         else:
             state, _ = jax.lax.scan(one, state, None, length=n_steps // n)
         return _summarize(st, state, None)
@@ -567,6 +569,24 @@ def _chunked(one, state: SimState, n_steps: int, chunk: int) -> SimState:
         return i + 1, s
 
     _, state = jax.lax.while_loop(cond, body_, (jnp.asarray(0), state))
+    if rest:
+        state, _ = jax.lax.scan(one, state, None, length=rest)
+    return state
+
+
+def _checkpointed(one, state: SimState, n_steps: int, chunk: int) -> SimState:
+    """``n_steps`` steps as a scan over segments of ``chunk`` steps, each under
+    ``jax.checkpoint`` (SimParams.remat_chunk): the same steps in the same order, so the same
+    value up to float round-off; reverse mode keeps each segment's first state and recomputes the segment's steps
+    when it differentiates through it. The steps that do not fill a segment run last, plain."""
+    chunk = max(1, min(int(chunk), n_steps))
+    n_chunks, rest = divmod(n_steps, chunk)
+
+    @jax.checkpoint
+    def segment(s):
+        return jax.lax.scan(one, s, None, length=chunk)[0]
+
+    state, _ = jax.lax.scan(lambda s, _: (segment(s), None), state, None, length=n_chunks)
     if rest:
         state, _ = jax.lax.scan(one, state, None, length=rest)
     return state

@@ -69,12 +69,17 @@ def with_slack_tendons(sim, state, qpos, qvel, extra=1e-3, anchor_offset=0.0):
 
 
 @functools.lru_cache(maxsize=None)
-def simulator(t_final: float, dt: float | None = None, float64: bool = False):
+def simulator(t_final: float, dt: float | None = None, float64: bool = False,
+              remat_chunk: int | None = None):
     """A default-configured Simulator, shared by every test file that asks for the same one
     (each build costs seconds: the gait's activation estimation and the MJX model). A float64
-    simulator must be built and used inside ``jax.enable_x64(True)``."""
+    simulator must be built and used inside ``jax.enable_x64(True)``. ``remat_chunk``: that
+    SimParams field instead of its default."""
     from jaxgait import simulation as S
     from jaxgait.params import SimParams
 
-    sp = SimParams(t_final=t_final) if dt is None else SimParams(t_final=t_final, dt=dt)
+    kw = {} if dt is None else {"dt": dt}
+    if remat_chunk is not None:
+        kw["remat_chunk"] = remat_chunk
+    sp = SimParams(t_final=t_final, **kw)
     return S.Simulator(sim_params=sp, dtype=jnp.float64 if float64 else jnp.float32)

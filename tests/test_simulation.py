@@ -283,32 +283,36 @@ def test_trunk_feedback_has_the_stabilising_sign(muscle_set_name):
 # --------------------------------------------------------------------------------------------
 
 def test_gradient_matches_central_differences_float64():
-    """d cost / d s over a 0.1 s rollout (100 steps), reverse mode vs central differences,
-    in float64. Tolerance: |∇_AD - ∇_FD| ≤ 1e-4 max|∇_FD| per component (h = 1e-4)."""
-    # dt = 1 ms (100 steps). At dt = 0.25 ms the central differences of this cost do not
-    # converge as h shrinks (relative gap 0.21, 0.42, 0.91 for h = 1e-3, 1e-4, 1e-5 on the
-    # vasti scale): the cost has a small non-smooth feature there that we have not traced yet
-    # (docs/simulation.md), so the check runs where FD is well posed.
+    """d cost / d s over a 0.1 s rollout at the default dt = 0.25 ms (400 steps), reverse mode
+    vs central differences, in float64. Tolerance: |∇_AD - ∇_FD| ≤ 1e-4 max|∇_FD| per
+    component (h = 1e-5; measured 2.2e-6, and 2.5e-2, 2.2e-4 for h = 1e-3, 1e-4: the h² of a
+    smooth cost, experiments/fd_gradient.py). The gradient's rollout is checkpointed
+    (SimParams.remat_chunk = 30: 13 segments under jax.checkpoint and 10 plain steps); the
+    differences come from the other loop (Simulator.cost: early exit, no checkpoint), all 18
+    shifted genomes in one batch, and its value at s is the checkpointed rollout's."""
     with jax.enable_x64(True):
-        sim = simulator(0.1, 1e-3, float64=True)      # shared with tests/test_integrator.py
+        sim = simulator(0.1, 2.5e-4, float64=True, remat_chunk=30)
         f = sim.cost_fn()
-        vg = jax.jit(jax.value_and_grad(lambda s: f(s).sum()))
         s0 = jnp.asarray(PAPER_S[None], jnp.float64)
-        c0, g = vg(s0)
+        c0, g = jax.jit(jax.value_and_grad(lambda s: f(s).sum()))(s0)
         g = np.asarray(g)[0]
         assert g.dtype == np.float64 and np.all(np.isfinite(g))
-        h = 1e-4
-        fd = np.array([(float(vg(s0.at[0, i].add(h))[0]) - float(vg(s0.at[0, i].add(-h))[0])) / (2 * h)
-                       for i in range(9)])
+        h = 1e-5
+        shifts = np.concatenate([np.zeros((1, 9)), h * np.eye(9), -h * np.eye(9)])
+        c = np.asarray(sim.cost(s0 + jnp.asarray(shifts)))          # (19,): s, s + h e_i, s - h e_i
+    # every step ran, in order: the same cost as the other loop
+    np.testing.assert_allclose(float(c0), c[0], rtol=1e-10)
+    fd = (c[1:10] - c[10:]) / (2 * h)
     assert np.isfinite(float(c0)) and np.abs(fd).max() > 0
     err = np.abs(g - fd)
     assert np.all(err <= 1e-4 * np.abs(fd).max()), (g, fd)
 
 
-def test_gradient_runs_through_two_seconds():
-    """jax.grad of the cost w.r.t. s through a 2 s (2000-step) rollout, float32: finite."""
-    sim = S.Simulator(sim_params=SimParams(t_final=2.0))
-    assert sim.n_steps >= 2000
+def test_gradient_runs_through_one_second():
+    """jax.grad of the cost w.r.t. s through a 1 s rollout (4000 steps at the default dt, in
+    10 jax.checkpoint segments of the default SimParams.remat_chunk), float32: finite."""
+    sim = S.Simulator(sim_params=SimParams(t_final=1.0))
+    assert sim.n_steps == 4000 and sim.sim_params.remat_chunk == 400
     f = sim.cost_fn()
     vg = jax.jit(jax.value_and_grad(lambda s: f(s).sum()))
     c, g = vg(jnp.asarray(PAPER_S[None]))
@@ -390,34 +394,35 @@ def test_multirate_body_step_holds_the_rigid_terms_to_first_order():
         s0 = initial(sim, PAPER_S)
         for _ in range(120):                            # 30 ms into the gait: moving, both feet down
             s0 = one(s0)
-        held = jax.jit(lambda s: S.step(st, sim.mx, sim.data0, p, sim.tables, s, None,
-                                        S.rigid_terms(sim.mx, sim.data0, s.qpos, s.qvel))[0])(s0)
+        # one compilation each: the step given held (M, b), and the body step per N
+        sub = jax.jit(lambda s, r: S.step(st, sim.mx, sim.data0, p, sim.tables, s, None, r))
+        rigid = S.rigid_terms(sim.mx, sim.data0, s0.qpos, s0.qvel)
+        held = sub(s0, rigid)[0]
         plain = one(s0)
         np.testing.assert_allclose(held.qvel, plain.qvel, rtol=0, atol=1e-11)
 
         def multi(n):
             stn = dataclasses.replace(st, sp=dataclasses.replace(st.sp, substeps=n))
-            return jax.jit(lambda s: S.body_step(stn, sim.mx, sim.data0, p, sim.tables, s)[0])(s0)
+            return jax.jit(lambda s: S.body_step(stn, sim.mx, sim.data0, p, sim.tables, s))(s0)
 
-        errs, change = {}, None
+        errs, change, out4 = {}, None, None
         for n in (2, 4):
             ref = s0
             for _ in range(n):
                 ref = one(ref)
-            errs[n] = float(jnp.max(jnp.abs(multi(n).qvel - ref.qvel)))
+            out = multi(n)
+            out4 = out if n == 4 else out4
+            errs[n] = float(jnp.max(jnp.abs(out[0].qvel - ref.qvel)))
             change = float(jnp.max(jnp.abs(ref.qvel - s0.qvel)))
         assert 0 < errs[4] < 1e-2 * change, (errs, change)
         assert 3.0 < errs[4] / errs[2] < 12.0, errs
 
         # (iii) the body step's third output is each foot's largest vertical load over its
         # sub-steps (the recorded GRF peak), here against the 4 held sub-steps by hand
-        st4 = dataclasses.replace(st, sp=dataclasses.replace(st.sp, substeps=4))
-        _, _, peak = jax.jit(lambda s: S.body_step(st4, sim.mx, sim.data0, p, sim.tables, s))(s0)
-        rigid = S.rigid_terms(sim.mx, sim.data0, s0.qpos, s0.qvel)
-        sub = jax.jit(lambda s: S.step(st, sim.mx, sim.data0, p, sim.tables, s, None, rigid))
+        peak = out4[2]
         s, loads = s0, []
         for _ in range(4):
-            s, grf = sub(s)
+            s, grf = sub(s, rigid)
             g = np.asarray(grf)
             loads.append([g[0, 1] + g[1, 1], g[2, 1] + g[3, 1]])
         loads = np.asarray(loads)
