@@ -611,8 +611,9 @@ class SimParams:
     #: remat_chunk steps of residuals, instead of n_steps steps of residuals, for about one more
     #: forward pass of compute (checkpointing, Griewank & Walther 2000, *ACM TOMS* 26(1):19-45;
     #: ``jax.checkpoint``). The value is the plain rollout's up to float round-off (the nested scan
-    #: fuses differently: 1 ulp of the cost in a 0.2 s test). 0 = no checkpointing.
-    remat_chunk: int = 400
+    #: fuses differently: 1 ulp of the cost in a 0.2 s test). 0 = no checkpointing (the default,
+    #: so every existing program compiles as before; 400 for long horizons: docs/benchmarks.md).
+    remat_chunk: int = 0
 
     def check(self) -> None:
         """ValueError (one line) on a choice the rollout does not know (integrator,

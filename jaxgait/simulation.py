@@ -577,8 +577,9 @@ def _chunked(one, state: SimState, n_steps: int, chunk: int) -> SimState:
 def _checkpointed(one, state: SimState, n_steps: int, chunk: int) -> SimState:
     """``n_steps`` steps as a scan over segments of ``chunk`` steps, each under
     ``jax.checkpoint`` (SimParams.remat_chunk): the same steps in the same order, so the same
-    value up to float round-off; reverse mode keeps each segment's first state and recomputes the segment's steps
-    when it differentiates through it. The steps that do not fill a segment run last, plain."""
+    value up to float round-off; reverse mode keeps each segment's first state and recomputes
+    the segment's steps when it differentiates through it. The steps that do not fill a
+    segment run last, plain."""
     chunk = max(1, min(int(chunk), n_steps))
     n_chunks, rest = divmod(n_steps, chunk)
 

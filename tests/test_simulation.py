@@ -286,33 +286,51 @@ def test_gradient_matches_central_differences_float64():
     """d cost / d s over a 0.1 s rollout at the default dt = 0.25 ms (400 steps), reverse mode
     vs central differences, in float64. Tolerance: |∇_AD - ∇_FD| ≤ 1e-4 max|∇_FD| per
     component (h = 1e-5; measured 2.2e-6, and 2.5e-2, 2.2e-4 for h = 1e-3, 1e-4: the h² of a
-    smooth cost, experiments/fd_gradient.py). The gradient's rollout is checkpointed
-    (SimParams.remat_chunk = 30: 13 segments under jax.checkpoint and 10 plain steps); the
-    differences come from the other loop (Simulator.cost: early exit, no checkpoint), all 18
-    shifted genomes in one batch, and its value at s is the checkpointed rollout's."""
+    smooth cost, experiments/fd_gradient.py). The rollout is checkpointed
+    (SimParams.remat_chunk = 30: 13 segments under jax.checkpoint and 10 plain steps)."""
     with jax.enable_x64(True):
         sim = simulator(0.1, 2.5e-4, float64=True, remat_chunk=30)
         f = sim.cost_fn()
+        vg = jax.jit(jax.value_and_grad(lambda s: f(s).sum()))
         s0 = jnp.asarray(PAPER_S[None], jnp.float64)
-        c0, g = jax.jit(jax.value_and_grad(lambda s: f(s).sum()))(s0)
+        c0, g = vg(s0)
         g = np.asarray(g)[0]
         assert g.dtype == np.float64 and np.all(np.isfinite(g))
         h = 1e-5
-        shifts = np.concatenate([np.zeros((1, 9)), h * np.eye(9), -h * np.eye(9)])
-        c = np.asarray(sim.cost(s0 + jnp.asarray(shifts)))          # (19,): s, s + h e_i, s - h e_i
-    # every step ran, in order: the same cost as the other loop
-    np.testing.assert_allclose(float(c0), c[0], rtol=1e-10)
-    fd = (c[1:10] - c[10:]) / (2 * h)
+        fd = np.array([(float(vg(s0.at[0, i].add(h))[0]) - float(vg(s0.at[0, i].add(-h))[0])) / (2 * h)
+                       for i in range(9)])
     assert np.isfinite(float(c0)) and np.abs(fd).max() > 0
     err = np.abs(g - fd)
     assert np.all(err <= 1e-4 * np.abs(fd).max()), (g, fd)
 
 
+def test_checkpointed_scan_is_the_plain_scan_with_its_gradient():
+    """simulation._checkpointed (SimParams.remat_chunk): 103 steps of a nonlinear map in
+    segments of 10 under jax.checkpoint plus 3 plain ones give the plain scan's value and
+    gradient (float64: to round-off), and dropping a step would change the value."""
+    from jaxgait.simulation import _checkpointed
+
+    def one(x, _):
+        return x + 0.05 * jnp.sin(1.3 * x) + 0.01, None
+
+    def plain(x, n=103):
+        return jax.lax.scan(one, x, None, length=n)[0]
+
+    with jax.enable_x64(True):
+        x0 = jnp.asarray([0.3, -0.7, 1.1], jnp.float64)
+        seg = jax.jit(lambda x: _checkpointed(one, x, 103, 10))
+        np.testing.assert_allclose(seg(x0), plain(x0), rtol=1e-12, atol=0)
+        assert np.all(np.abs(np.asarray(plain(x0, 102) - plain(x0))) > 1e-6)
+        g_seg = jax.grad(lambda x: seg(x).sum())(x0)
+        g_plain = jax.grad(lambda x: plain(x).sum())(x0)
+        np.testing.assert_allclose(g_seg, g_plain, rtol=1e-10, atol=1e-14)
+
+
 def test_gradient_runs_through_one_second():
-    """jax.grad of the cost w.r.t. s through a 1 s rollout (4000 steps at the default dt, in
-    10 jax.checkpoint segments of the default SimParams.remat_chunk), float32: finite."""
+    """jax.grad of the cost w.r.t. s through a 1 s rollout (4000 steps at the default dt),
+    float32: finite."""
     sim = S.Simulator(sim_params=SimParams(t_final=1.0))
-    assert sim.n_steps == 4000 and sim.sim_params.remat_chunk == 400
+    assert sim.n_steps == 4000
     f = sim.cost_fn()
     vg = jax.jit(jax.value_and_grad(lambda s: f(s).sum()))
     c, g = vg(jnp.asarray(PAPER_S[None]))
