@@ -19,6 +19,7 @@ same command says it exactly.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import platform
 import sys
@@ -36,8 +37,10 @@ from jaxgait import evaluate as ev  # noqa: E402
 from jaxgait import io as jio  # noqa: E402
 
 
+@functools.lru_cache(maxsize=None)
 def simulator(run: Path, horizon: float, remat: int):
-    """The run's Simulator at ``horizon`` s with ``remat_chunk = remat``, and its best genome."""
+    """The run's Simulator at ``horizon`` s with ``remat_chunk = remat``, and its best genome
+    (built once per combination: the populations of one horizon share it)."""
     _, genome, cfg = ev.read_result(run)
     sim = ev.build_simulator(cfg, ev.load_gait_data(cfg.data), t_final=horizon,
                              sim_overrides={"remat_chunk": int(remat)})
@@ -82,6 +85,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", help="write the JSON here as well (atomically)")
     a = ap.parse_args(argv)
     run = Path(a.run) if Path(a.run).exists() else ROOT / a.run
+    try:
+        ev.read_result(run)
+    except ValueError as e:          # a missing or malformed run: one line, exit 2
+        print(f"gradient_memory: error: {str(e).splitlines()[0]}", file=sys.stderr)
+        return 2
     rows = [measure(run, p, h, r, not a.no_run, a.repeats)
             for p in a.pops for h in a.horizons for r in a.remat]
     out = {"run": a.run, "device": str(jax.devices()[0]), "machine": platform.processor() or platform.machine(),
