@@ -14,6 +14,13 @@ import jax
 import jax.numpy as jnp
 
 
+#: The tiny train run of test_train_cli.py and test_outputs.py (the paper's quick preset,
+#: 4 individuals x 2 generations x 0.3 s): the same flags in both, so that the second of the two
+#: runs finds its programs in the session's compilation cache.
+TINY_TRAIN = ["--preset", "quick", "--population", "4", "--generations", "2", "--t-final", "0.3",
+              "--seed", "3", "--no-progress"]
+
+
 def snapshot(root):
     """{relative path: (size, mtime_ns)} of everything under root (dirs included)."""
     out = {}
@@ -31,11 +38,14 @@ def params_of(sim, genome):
 
 
 def initial(sim, genome, speed=None):
-    """The simulator's initial state (right heel strike) for one genome."""
+    """The simulator's initial state (right heel strike) for one genome, jitted (run op by op,
+    MJX's kinematics take seconds; the rollouts jit it too)."""
     from jaxgait import simulation as S
 
     v0 = jnp.asarray(sim.gait.speed if speed is None else speed, sim.dtype)
-    return S.initial_state(sim.statics, params_of(sim, genome), sim.tables, sim._q0, sim._qd0, v0)
+    fn = jax.jit(lambda g, v: S.initial_state(sim.statics, params_of(sim, g), sim.tables,
+                                              sim._q0, sim._qd0, v))
+    return fn(jnp.asarray(genome, sim.dtype), v0)
 
 
 def stepper(sim, genome):

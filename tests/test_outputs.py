@@ -6,7 +6,8 @@ export is checked against gait10dof18musc's own conventions (every coordinate a 
 +z, x forward, y up: ``Models/Gait10dof18musc/gait10dof18musc.osim`` of opensim-models) through
 MuJoCo C's forward kinematics of the simulated MJCF, and read back through the project's own
 OpenSim importer. One tiny training run (paper's controller, population 4, 2 generations,
-t_f = 0.1 s) and one re-simulation feed the end-to-end checks.
+t_f = 0.3 s: `_util.TINY_TRAIN`, the same flags as test_train_cli.py's) and one re-simulation
+feed the end-to-end checks.
 """
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ from jaxgait import io as jio
 from jaxgait import train as jtrain
 from jaxgait.params import MUSCLE_NAMES
 
-from _util import snapshot
+from _util import TINY_TRAIN, snapshot
 
 
 # ---------------------------------------------------------------------------------------------
@@ -471,8 +472,7 @@ def test_parse_push():
 # End to end: one tiny training run and one re-simulation
 # ---------------------------------------------------------------------------------------------
 
-TINY = ["--preset", "quick", "--population", "4", "--generations", "2", "--t-final", "0.1",
-        "--seed", "1", "--no-progress"]
+TINY = TINY_TRAIN
 
 
 @pytest.fixture(scope="module")

@@ -24,19 +24,20 @@ SCRIPT = textwrap.dedent(r"""
     from jaxgait.simulation import Simulator
     from jaxgait.params import SimParams
     assert len(jax.devices()) == 4, jax.devices()
-    P = int(sys.argv[1])
     sim = Simulator(sim_params=SimParams(t_final=0.05))
     cost = sim.cost_fn()
-    params = ga.GAParams(population=P, lo=0.5, hi=8.0, elite=1)
+    fns = {n: shard_evaluate(cost, n) for n in (1, 4)}
     out = {}
-    for n in (1, 4):
-        fn = shard_evaluate(cost, n)
-        st = ga.init(jax.random.PRNGKey(3), params)
-        for _ in range(2):
-            st = ga.generation_step(st, fn, params)
-        out[n] = {"fitness": np.asarray(st.fitness).tolist(), "best_x": np.asarray(st.best_x).tolist(),
-                  "pop": np.asarray(st.population).tolist()}
-    out["padded"] = padded_size(P, 4)
+    for P in map(int, sys.argv[1:]):
+        params = ga.GAParams(population=P, lo=0.5, hi=8.0, elite=1)
+        out[P] = {"padded": padded_size(P, 4)}
+        for n, fn in fns.items():
+            st = ga.init(jax.random.PRNGKey(3), params)
+            for _ in range(2):
+                st = ga.generation_step(st, fn, params)
+            out[P][n] = {"fitness": np.asarray(st.fitness).tolist(),
+                         "best_x": np.asarray(st.best_x).tolist(),
+                         "pop": np.asarray(st.population).tolist()}
     print(json.dumps(out))
 """)
 
@@ -55,9 +56,10 @@ def _run(code, *args, devices=4, timeout=600):
 COST_RTOL = 8 * 2.0 ** -23
 
 
-@pytest.mark.parametrize("population", [8, 6])
-def test_sharded_generation_matches_unsharded(population):
-    """Two GA generations with the real (short) rollout cost, 4 devices against 1.
+def test_sharded_generation_matches_unsharded():
+    """Two GA generations with the real (short) rollout cost, 4 devices against 1, for a
+    population of 8 and one of 6, in one subprocess (one start and one simulator build for
+    both).
 
     The costs are not bitwise equal: XLA vectorises a per-device batch of 2 differently from
     one of 8, which moves a float32 cost by about an ulp; they agree to COST_RTOL. The GA uses
@@ -65,13 +67,16 @@ def test_sharded_generation_matches_unsharded(population):
     genome after two generations are bitwise equal. population 6 does not divide by 4: it is
     padded to 8 and the padding is dropped.
     """
-    res = json.loads(_run(SCRIPT, population).strip().splitlines()[-1])
-    one, four = res["1"], res["4"]
-    assert len(four["fitness"]) == population
-    assert res["padded"] == 8
-    np.testing.assert_allclose(np.asarray(four["fitness"]), np.asarray(one["fitness"]), rtol=COST_RTOL)
-    np.testing.assert_array_equal(np.asarray(four["best_x"]), np.asarray(one["best_x"]))
-    np.testing.assert_array_equal(np.asarray(four["pop"]), np.asarray(one["pop"]))
+    out = json.loads(_run(SCRIPT, 8, 6).strip().splitlines()[-1])
+    assert set(out) == {"8", "6"}
+    for population, res in out.items():
+        one, four = res["1"], res["4"]
+        assert len(four["fitness"]) == int(population)
+        assert res["padded"] == 8
+        np.testing.assert_allclose(np.asarray(four["fitness"]), np.asarray(one["fitness"]),
+                                   rtol=COST_RTOL, err_msg=population)
+        np.testing.assert_array_equal(np.asarray(four["best_x"]), np.asarray(one["best_x"]))
+        np.testing.assert_array_equal(np.asarray(four["pop"]), np.asarray(one["pop"]))
 
 
 def test_checkpoint_from_4_devices_resumes_on_1(tmp_path):

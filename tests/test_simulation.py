@@ -286,10 +286,13 @@ def test_gradient_matches_central_differences_float64():
     """d cost / d s over a 0.1 s rollout at the default dt = 0.25 ms (400 steps), reverse mode
     vs central differences, in float64. Tolerance: |∇_AD - ∇_FD| ≤ 1e-4 max|∇_FD| per
     component (h = 1e-5; measured 2.2e-6, and 2.5e-2, 2.2e-4 for h = 1e-3, 1e-4: the h² of a
-    smooth cost, experiments/fd_gradient.py). The rollout is checkpointed
-    (SimParams.remat_chunk = 30: 13 segments under jax.checkpoint and 10 plain steps)."""
+    smooth cost, experiments/fd_gradient.py). The plain scan: the checkpointed rollout
+    (SimParams.remat_chunk) is the same steps in segments, held to the plain scan's value and
+    gradient by test_checkpointed_scan_is_the_plain_scan_with_its_gradient, and its gradient
+    runs through 1 s in test_gradient_runs_through_one_second (compiling this float64 gradient
+    checkpointed takes 2.4x as long, 68 s against 28 s on 2 cores)."""
     with jax.enable_x64(True):
-        sim = simulator(0.1, 2.5e-4, float64=True, remat_chunk=30)
+        sim = simulator(0.1, 2.5e-4, float64=True)
         f = sim.cost_fn()
         vg = jax.jit(jax.value_and_grad(lambda s: f(s).sum()))
         s0 = jnp.asarray(PAPER_S[None], jnp.float64)
@@ -328,8 +331,9 @@ def test_checkpointed_scan_is_the_plain_scan_with_its_gradient():
 
 def test_gradient_runs_through_one_second():
     """jax.grad of the cost w.r.t. s through a 1 s rollout (4000 steps at the default dt),
-    float32: finite."""
-    sim = S.Simulator(sim_params=SimParams(t_final=1.0))
+    float32, checkpointed as a long horizon would be (SimParams.remat_chunk = 400: 10 segments
+    under jax.checkpoint): finite and not zero."""
+    sim = S.Simulator(sim_params=SimParams(t_final=1.0, remat_chunk=400))
     assert sim.n_steps == 4000
     f = sim.cost_fn()
     vg = jax.jit(jax.value_and_grad(lambda s: f(s).sum()))
@@ -403,7 +407,7 @@ def test_multirate_body_step_holds_the_rigid_terms_to_first_order():
     (i) ``rigid_terms`` is the split of MJX's dynamics: a step with (M, b) of its own state
     equals the plain step; (ii) holding them is a first-order hold, so the velocity error after
     N sub-steps against N plain steps grows like Σ_k k dt² = N (N - 1) / 2 · dt²: six times
-    larger for N = 4 than for N = 2 (float64, dt = 1 ms, in double stance); and it is small
+    larger for N = 4 than for N = 2 (float64, dt = 0.25 ms, in double stance); and it is small
     beside the velocity change itself, yet not zero (the terms really are held)."""
     with jax.enable_x64(True):
         sim = simulator(0.1, 2.5e-4, float64=True)
@@ -412,25 +416,31 @@ def test_multirate_body_step_holds_the_rigid_terms_to_first_order():
         s0 = initial(sim, PAPER_S)
         for _ in range(120):                            # 30 ms into the gait: moving, both feet down
             s0 = one(s0)
-        # one compilation each: the step given held (M, b), and the body step per N
+        # the step given held (M, b): one compilation
         sub = jax.jit(lambda s, r: S.step(st, sim.mx, sim.data0, p, sim.tables, s, None, r))
-        rigid = S.rigid_terms(sim.mx, sim.data0, s0.qpos, s0.qvel)
+        rigid = jax.jit(S.rigid_terms)(sim.mx, sim.data0, s0.qpos, s0.qvel)
         held = sub(s0, rigid)[0]
         plain = one(s0)
         np.testing.assert_allclose(held.qvel, plain.qvel, rtol=0, atol=1e-11)
 
-        def multi(n):
-            stn = dataclasses.replace(st, sp=dataclasses.replace(st.sp, substeps=n))
-            return jax.jit(lambda s: S.body_step(stn, sim.mx, sim.data0, p, sim.tables, s))(s0)
+        # the body step for N = 4 (one compilation); N sub-steps under held (M, b) are also
+        # N calls of ``sub`` with the rigid terms of s0, which gives N = 2 without a compile
+        st4 = dataclasses.replace(st, sp=dataclasses.replace(st.sp, substeps=4))
+        out4 = jax.jit(lambda s: S.body_step(st4, sim.mx, sim.data0, p, sim.tables, s))(s0)
+        held_n, s, loads = {}, s0, []
+        for k in range(1, 5):
+            s, grf = sub(s, rigid)
+            g = np.asarray(grf)
+            loads.append([g[0, 1] + g[1, 1], g[2, 1] + g[3, 1]])
+            held_n[k] = s
+        np.testing.assert_allclose(out4[0].qvel, held_n[4].qvel, rtol=0, atol=1e-11)
 
-        errs, change, out4 = {}, None, None
+        errs, change = {}, None
         for n in (2, 4):
             ref = s0
             for _ in range(n):
                 ref = one(ref)
-            out = multi(n)
-            out4 = out if n == 4 else out4
-            errs[n] = float(jnp.max(jnp.abs(out[0].qvel - ref.qvel)))
+            errs[n] = float(jnp.max(jnp.abs(held_n[n].qvel - ref.qvel)))
             change = float(jnp.max(jnp.abs(ref.qvel - s0.qvel)))
         assert 0 < errs[4] < 1e-2 * change, (errs, change)
         assert 3.0 < errs[4] / errs[2] < 12.0, errs
@@ -438,11 +448,6 @@ def test_multirate_body_step_holds_the_rigid_terms_to_first_order():
         # (iii) the body step's third output is each foot's largest vertical load over its
         # sub-steps (the recorded GRF peak), here against the 4 held sub-steps by hand
         peak = out4[2]
-        s, loads = s0, []
-        for _ in range(4):
-            s, grf = sub(s, rigid)
-            g = np.asarray(grf)
-            loads.append([g[0, 1] + g[1, 1], g[2, 1] + g[3, 1]])
         loads = np.asarray(loads)
         np.testing.assert_allclose(np.asarray(peak), loads.max(axis=0), rtol=1e-9)
         assert np.ptp(loads, axis=0).max() > 1.0          # the loads change over the sub-steps

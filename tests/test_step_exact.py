@@ -30,6 +30,8 @@ from jaxgait.config import build_config
 from jaxgait.evaluate import build_simulator
 from jaxgait.params import BodyParams, ContactParams, JointLimitParams
 
+from _util import initial
+
 _spec = importlib.util.spec_from_file_location(
     "profile_step", Path(__file__).resolve().parent.parent / "experiments" / "profile_step.py")
 REF = importlib.util.module_from_spec(_spec)
@@ -161,7 +163,7 @@ def _random_states(sim, cfg, n, seed):
     st = sim.statics
     g = jnp.asarray(cfg.default_genome(), jnp.float32)
     params = st.spec.param_dict(g)
-    s0 = S.initial_state(st, params, sim.tables, sim._q0, sim._qd0, jnp.asarray(sim.gait.speed, jnp.float32))
+    s0 = initial(sim, g)                                # jitted (op by op it takes seconds)
     out = []
     for _ in range(n):
         qpos = np.asarray(s0.qpos) + np.r_[0.0, rng.uniform(-0.01, 0.004), rng.normal(scale=0.1, size=7)]

@@ -22,7 +22,7 @@ from jaxgait import train as jtrain
 
 
 
-from _util import snapshot  # noqa: E402
+from _util import TINY_TRAIN, snapshot  # noqa: E402
 
 #: Genome length of the default preset (the bad-bounds case gives 8 numbers, never it).
 DEFAULT_DIM = jconfig.build_config().genome_dim
@@ -291,8 +291,7 @@ def test_sto_round_trip(tmp_path):
 
 #: The paper's controller (``quick``): the cheapest preset to compile; the CLI's mechanics
 #: (outputs, refusal, --overwrite, --config, --refine-steps, resume) do not depend on it.
-TINY = ["--preset", "quick", "--population", "4", "--generations", "2", "--t-final", "0.3",
-        "--seed", "3", "--no-progress"]
+TINY = TINY_TRAIN
 OUTPUT_FILES = {"result.json", "metrics.json", "cost_history.csv", "fig3_cost.png",
                 "fig4_activations.png", "fig5_stick.png", "trajectory.sto", "checkpoint.npz"}
 
