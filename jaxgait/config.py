@@ -608,9 +608,12 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     except (TypeError, ValueError) as e:
         raise ConfigError(f"bad cost/muscle/contact/sim parameters: {e}") from None
     for name in ("lam1", "lam2", "lam_fall", "lam_reserve", "lam_speed", "lam_effort", "lam_grf",
-                 "lam_limit"):
+                 "lam_limit", "lam_stride"):
         if not getattr(cp, name) >= 0:
             raise ConfigError(f"cost.{name} must be >= 0, got {getattr(cp, name)}")
+    if not 0 < cp.stride_min < cp.stride_max:
+        raise ConfigError(f"cost.stride_min ({cp.stride_min}) must be > 0 and below "
+                          f"cost.stride_max ({cp.stride_max})")
     if not cp.alpha > 0:
         raise ConfigError(f"cost.alpha must be > 0, got {cp.alpha}")
     if not cp.y_down < cp.y_up:

@@ -6,6 +6,8 @@
       + λ_r τ_res,RMS²          (reserve actuators, an extension; λ_r = 0 by default)
       + λ_v max(v_min - v, 0)² + λ_e mean a³ + λ_g GRF excess + λ_l joint-limit torque²
                                 (after SCONE's gait objective; all 0 in the paper's presets)
+      + λ_s [max(T̂ - T_max, 0)² + max(T_min - T̂, 0)²]
+                                (stride-time band, T̂ = t_fall / strides; 0 in every preset)
 
 with l_dist = v_data t_f. y_o^u and y_o^d are taken relative to the initial trunk COM height.
 The barrier is a time average ([not in paper]: the paper does not say whether it is taken at t_f;
@@ -44,5 +46,16 @@ def cost(summary: Summary, l_dist, cp: CostParams = CostParams()):
         c = (c + cp.lam_speed * jnp.maximum(cp.v_min - summary.mean_speed, 0.0) ** 2
              + cp.lam_effort * summary.effort + cp.lam_grf * summary.grf_excess
              + cp.lam_limit * summary.limit_sq)
+    if cp.lam_stride:
+        c = c + cp.lam_stride * stride_band(summary, cp)
     bad = ~jnp.isfinite(c) | summary.diverged
     return jnp.where(bad, WORST_COST, jnp.minimum(c, WORST_COST))
+
+
+def stride_band(summary: Summary, cp: CostParams = CostParams()):
+    """max(T̂ - T_max, 0)² + max(T_min - T̂, 0)² (s²), T̂ = t_fall / max(mean_feet strikes, 1):
+    the time walked per stride, from the heel strikes (..., 2) of the two feet."""
+    strides = jnp.maximum(jnp.mean(summary.heel_strikes.astype(summary.fall_time.dtype), axis=-1), 1.0)
+    t_hat = summary.fall_time / strides
+    return (jnp.maximum(t_hat - cp.stride_max, 0.0) ** 2
+            + jnp.maximum(cp.stride_min - t_hat, 0.0) ** 2)

@@ -543,6 +543,14 @@ class CostParams:
     grf_max_bw: float = 1.4
     #: + λ_l mean_t Σ_joints (τ_limit / 100 N·m)²  (soft joint-limit torques in use)
     lam_limit: float = 0.0
+    #: [not in paper, not in SCONE's objective] a stride-time band, after the walking target of
+    #: issue 10 (the data's stride 0.99 s, Winter 2009's cycle, ± 15 %):
+    #: + λ_s [max(T̂ - stride_max, 0)² + max(stride_min - T̂, 0)²]   (s⁻²)
+    #: with T̂ = t_fall / max(mean heel strikes per foot, 1), the time walked per stride (a body
+    #: that never steps gets T̂ = t_fall). 0 (off) in every preset.
+    lam_stride: float = 0.0
+    stride_min: float = 0.84
+    stride_max: float = 1.14
 
 
 @dataclass(frozen=True)
