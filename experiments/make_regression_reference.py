@@ -16,7 +16,11 @@ def cases():
     from pathlib import Path
     root = Path(jaxgait.__file__).resolve().parents[1] / "experiments" / "results"
     out = []
-    paper_s = [4.0, 8.0, 2.57, 3.0, 0.69, 0.82, 6.71, 3.29, 4.67]
+    try:
+        from jaxgait.params import PAPER_S
+    except ImportError:     # the old code it is run from (8659b85) kept PAPER_S in jaxgait.config
+        from jaxgait.config import PAPER_S
+    paper_s = list(PAPER_S)
     quick = json.loads((root / "cpu_quick" / "result.json").read_text())
     out.append(("paper_s_quick", quick["config"], paper_s, 0.6))
     out.append(("quick_best", quick["config"], quick["best_s"], 0.6))

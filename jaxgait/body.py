@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .params import BodyParams, JointLimitParams
+from .params import GRAVITY, BodyParams, JointLimitParams
 
 QPOS_NAMES = ("root_x", "root_z", "pitch", "hip_r", "knee_r", "ankle_r", "hip_l", "knee_l", "ankle_l")
 NQ = 9
@@ -120,7 +120,7 @@ def build_mjcf(bp: BodyParams = BodyParams(), dt: float = 1e-3, hip_height: floa
       </body>"""
     return f"""<mujoco model="jaxgait_sagittal7">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{dt:.6g}" integrator="Euler" gravity="0 0 -9.81">
+  <option timestep="{dt:.6g}" integrator="Euler" gravity="0 0 {-GRAVITY:.6g}">
     <flag constraint="disable" contact="disable"/>
   </option>
   <default>

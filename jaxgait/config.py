@@ -59,8 +59,8 @@ from typing import Any
 import numpy as np
 
 from .controller import ControllerSpec, is_legacy, spec_from_legacy
-from .params import (FEEDFORWARDS, LEGACY_CONTACT, MUSCLE_SETS, NORMAL_LAWS, PAPER_S, ContactParams, CostParams,  # noqa: F401
-                     MuscleParams, SimParams, muscle_set)
+from .params import (DT_MAX, FEEDFORWARDS, LEGACY_CONTACT, MUSCLE_SETS, NORMAL_LAWS, PAPER_S,  # noqa: F401
+                     ContactParams, CostParams, MuscleParams, SimParams, muscle_set)
 
 N_S = 9
 OPTIMIZERS = ("ga", "cmaes")
@@ -548,8 +548,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ConfigError(f"generations must be >= 1, got {cfg.generations}")
     if not (math.isfinite(cfg.t_final) and cfg.t_final > 0):
         raise ConfigError(f"t_final must be > 0 s, got {cfg.t_final}")
-    if not (math.isfinite(cfg.dt) and 0 < cfg.dt <= 0.01):
-        raise ConfigError(f"dt must be in (0, 0.01] s, got {cfg.dt}")
+    if not (math.isfinite(cfg.dt) and 0 < cfg.dt <= DT_MAX):
+        raise ConfigError(f"dt must be in (0, {DT_MAX:g}] s, got {cfg.dt}")
     if cfg.dt > cfg.t_final:
         raise ConfigError(f"dt ({cfg.dt}) must not exceed t_final ({cfg.t_final})")
     if not 1 <= cfg.robust_samples <= 64:
@@ -614,8 +614,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if not 0 < cp.stride_min < cp.stride_max:
         raise ConfigError(f"cost.stride_min ({cp.stride_min}) must be > 0 and below "
                           f"cost.stride_max ({cp.stride_max})")
-    if not cp.alpha > 0:
-        raise ConfigError(f"cost.alpha must be > 0, got {cp.alpha}")
+    for name in ("alpha", "limit_scale_nm"):
+        if not getattr(cp, name) > 0:
+            raise ConfigError(f"cost.{name} must be > 0, got {getattr(cp, name)}")
     if not cp.y_down < cp.y_up:
         raise ConfigError(f"cost.y_down ({cp.y_down}) must be below cost.y_up ({cp.y_up})")
     return cfg

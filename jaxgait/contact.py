@@ -8,17 +8,19 @@ one contact point at the heel and one at the ball of each foot, with constants i
     vertical      F_y = k_y d (1 - ẏ / v_max,y),  d = penetration depth ≥ 0, F_y ≥ 0
                   (or, ``normal_law = "hunt_crossley"``, F_y = (k d)^{3/2} (1 - 3/2 c ẏ), the
                   Hunt-Crossley law as Hyfydy / SCONE use it; :class:`ContactParams`)
-    stiction      F_s = -k_x Δx (1 + sgn(Δx) ẋ / v_max,x),  Δx = x - x_0 (x_0: touchdown anchor)
+    stiction      F_s = -k_x Δx (1 + sgn(Δx) ẋ / v_max,x),  Δx = x - x_0 (x_0: touchdown anchor;
+                  sgn(Δx) smoothed as tanh(Δx / ``stick_sign_smooth``), 0.1 mm)
     sliding       F_d = -μ_slide F_y tanh(ẋ / v_lim)
 
 Smoothing, so that gradients exist everywhere:
 
 * d = σ softplus(-y / σ) with σ = ``pen_smooth`` (0.2 mm): C∞ at touchdown.
-* F_x = w F_s + (1 - w) F_d with w = sigmoid((μ_stick F_y - |F_s|) / (ς μ_stick F_y + 1 N)),
-  ς = ``slip_smooth``: the stick -> slip switch of [GH10] made continuous.
+* F_x = w F_s + (1 - w) F_d with w = sigmoid((μ_stick F_y - |F_s|) / (ς μ_stick F_y + F_0)),
+  ς = ``slip_smooth``, F_0 = ``slip_floor`` (1 N): the stick -> slip switch of [GH10] made continuous.
 * sgn(ẋ) in sliding is tanh(ẋ / v_lim).
 * The anchor x_0 moves with the point while it slides (weight 1 - w) and is reset to the point
-  while out of contact (weight 1 - c, c = 1 - exp(-d / 0.02 mm)); between these it is held.
+  while out of contact (weight 1 - c, c = 1 - exp(-d / d_c), d_c = ``anchor_depth`` = 0.02 mm);
+  between these it is held.
   (c reaches 1 to machine precision at stance depths of ~1 mm, so a sticking foot does not creep.)
 
 All functions are pure and vectorised over the 4 contact points.
@@ -63,10 +65,10 @@ def contact_forces(pos, vel, anchor, body_weight, cp: ContactParams = ContactPar
     d = penetration(pos[:, 1], cp)
     fy = normal_force(d, vel[:, 1], body_weight, cp)
     dx = pos[:, 0] - anchor
-    f_stick = -kx * dx * (1.0 + jnp.tanh(dx / 1e-4) * vel[:, 0] / cp.vmax_x)
+    f_stick = -kx * dx * (1.0 + jnp.tanh(dx / cp.stick_sign_smooth) * vel[:, 0] / cp.vmax_x)
     f_slide = -cp.mu_slide * fy * jnp.tanh(vel[:, 0] / cp.v_lim)
     lim = cp.mu_stick * fy
-    w = jax.nn.sigmoid((lim - jnp.abs(f_stick)) / (cp.slip_smooth * lim + 1.0))
+    w = jax.nn.sigmoid((lim - jnp.abs(f_stick)) / (cp.slip_smooth * lim + cp.slip_floor))
     fx = w * f_stick + (1.0 - w) * f_slide
     return jnp.stack([fx, fy], axis=-1), w
 
@@ -96,8 +98,9 @@ def contact_forces_and_jacobian(pos, vel, anchor, body_weight, cp: ContactParams
 
 
 def update_anchor(pos, vel, anchor, w, dt, cp: ContactParams = ContactParams()):
-    """x_0 ← c (x_0 + (1 - w) ẋ dt) + (1 - c) x, with c = 1 - exp(-d / 0.02 mm) the contact weight."""
+    """x_0 ← c (x_0 + (1 - w) ẋ dt) + (1 - c) x, with c = 1 - exp(-d / ``cp.anchor_depth``) the
+    contact weight (0.02 mm)."""
     d = penetration(pos[:, 1], cp)
-    c = -jnp.expm1(-d / 2e-5)
+    c = -jnp.expm1(-d / cp.anchor_depth)
     held = anchor + (1.0 - w) * vel[:, 0] * dt
     return c * held + (1.0 - c) * pos[:, 0]

@@ -43,6 +43,7 @@ import numpy as np
 
 from .control.base import Composite, Param
 from .control.clock import CLOCK_MODES, Clock
+from .params import PHASE_HOLD
 
 
 def _part_classes():
@@ -82,7 +83,7 @@ class ControllerSpec:
 
     parts: tuple = ("feedforward", "trunk")
     clock: str = "free"
-    phase_hold: float = 0.97
+    phase_hold: float = PHASE_HOLD
     genes: tuple = ("s",)
     #: per-part options: ((part, ((key, value), ...)), ...)
     options: tuple = ()
@@ -274,5 +275,5 @@ def spec_from_legacy(d: dict, phase_reset: bool = False, stance_weighted: bool =
     if unknown:
         raise ValueError(f"controller.tuned names {unknown}, not parameters of the parts {parts}")
     genes = ["s"] + tuned
-    return ControllerSpec(parts=tuple(parts), clock=clock, phase_hold=float(d.get("phase_hold", 0.97)),
+    return ControllerSpec(parts=tuple(parts), clock=clock, phase_hold=float(d.get("phase_hold", PHASE_HOLD)),
                           genes=tuple(genes), options=_freeze(opts), values=_freeze(values))

@@ -34,6 +34,29 @@ from dataclasses import dataclass, field
 import numpy as np
 
 # --------------------------------------------------------------------------------------------
+# Constants of the rollout that belong to no parameter class
+# --------------------------------------------------------------------------------------------
+
+#: Gravity (m/s²): standard gravity (9.80665) rounded to 9.81, as in the body's MJCF
+#: (:func:`jaxgait.body.build_mjcf`); body weight m g uses the same value.
+GRAVITY: float = 9.81
+#: Largest time step (s) the simulator and the config accept [numerical choice of this project;
+#: a sanity bound, 40 × the default SimParams.dt].
+DT_MAX: float = 0.01
+#: Each foot's share of the body weight in the foot loads of the initial state (the first
+#: sensor reading, before any contact force) [numerical choice of this project]: 0.5 = standing
+#: equally on both feet.
+INITIAL_LOAD_SHARE: float = 0.5
+#: Regulariser (N) of the load-weighted stance-foot x of the sensors (SIMBICON's d): the mean of
+#: the two feet enters with this weight beside the feet's vertical loads, so d stays defined with
+#: both feet in the air [numerical choice of this project].
+STANCE_LOAD_REG_N: float = 1.0
+#: Phase (cycles) at which the contact-driven gait clock holds until the swing foot lands
+#: (ControllerParams.phase_hold, ControllerSpec.phase_hold, control.clock.Clock.hold) [numerical
+#: choice of this project: late swing].
+PHASE_HOLD: float = 0.97
+
+# --------------------------------------------------------------------------------------------
 # Muscles
 # --------------------------------------------------------------------------------------------
 
@@ -373,6 +396,15 @@ class ContactParams:
     slip_smooth: float = 0.05
     #: Penetration smoothing length (m) of the softplus used for Δy (gradients at touchdown).
     pen_smooth: float = 2e-4
+    #: [numerical choice of this project] Width (m) of tanh(Δx / width), the smooth sgn(Δx) of the
+    #: stiction damping term (:func:`jaxgait.contact.contact_forces`).
+    stick_sign_smooth: float = 1e-4
+    #: [numerical choice of this project] Floor (N) added to the width slip_smooth μ_stick F_y of
+    #: the stick/slip sigmoid, so that the width stays > 0 at F_y = 0.
+    slip_floor: float = 1.0
+    #: [numerical choice of this project] Depth scale (m) of the anchor's contact weight
+    #: c = 1 - exp(-d / anchor_depth) (0.02 mm; :func:`jaxgait.contact.update_anchor`).
+    anchor_depth: float = 2e-5
     #: The vertical law: "gh10" (above, the default) or "hunt_crossley" [not in paper]:
     #: F_y = (k d)^{3/2} (1 - 3/2 c ẏ), the Hunt-Crossley law (Hunt & Crossley 1975) in the
     #: form of Hyfydy (SCONE's engine; hyfydy-doc user manual, "contact_force_hunt_crossley",
@@ -467,7 +499,7 @@ class ControllerParams:
     #: ``phase_hold`` (late swing) until the swing foot lands, so the swing leg never starts
     #: its stance trajectory in the air.
     phase_sync: bool = False
-    phase_hold: float = 0.97
+    phase_hold: float = PHASE_HOLD
     swing_comp: float = 1.0
     #: Extension (zero = off), with tracking: offsets (rad) added to the knee-flexion and
     #: ankle-dorsiflexion targets of a leg in proportion to its unloaded share (1 - load share),
@@ -541,8 +573,11 @@ class CostParams:
     #: + λ_g mean_t Σ_feet max(F_y / (m g) - grf_max_bw, 0)²
     lam_grf: float = 0.0
     grf_max_bw: float = 1.4
-    #: + λ_l mean_t Σ_joints (τ_limit / 100 N·m)²  (soft joint-limit torques in use)
+    #: + λ_l mean_t Σ_joints (τ_limit / limit_scale_nm)²  (soft joint-limit torques in use)
     lam_limit: float = 0.0
+    #: The torque scale (N·m) of the joint-limit term [numerical choice of this project: a round
+    #: 100 N·m].
+    limit_scale_nm: float = 100.0
     #: [not in paper, not in SCONE's objective] a stride-time band, after the walking target of
     #: issue 10 (the data's stride 0.99 s, Winter 2009's cycle, ± 15 %):
     #: + λ_s [max(T̂ - stride_max, 0)² + max(stride_min - T̂, 0)²]   (s⁻²)
@@ -557,8 +592,8 @@ class CostParams:
 class SimParams:
     """Integration and safety settings of the rollout (see :mod:`jaxgait.simulation`)."""
 
-    #: Time step (s). 0.25 ms from the dt-halving test in docs/simulation.md (1 ms: 10-25° joint
-    #: angle error over 0.2 s against 0.125 ms; 0.25 ms: 0.7-3°).
+    #: Time step (s), at most DT_MAX. 0.25 ms, chosen from the dt-halving convergence table of
+    #: docs/simulation.md ("Integrator and time step"), which gives the errors of each dt.
     dt: float = 2.5e-4
     t_final: float = 5.0
     #: "implicit" (default): mjx.forward, then Euler linearly implicit in the velocity-dependent

@@ -15,7 +15,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .params import JOINT_NAMES, MUSCLE_NAMES, N_MUSCLES
+from .params import GRAVITY, JOINT_NAMES, MUSCLE_NAMES, N_MUSCLES
 
 RIGHT_COLOR = "tab:red"
 LEFT_COLOR = "tab:blue"
@@ -368,7 +368,7 @@ def plot_joint_angles(time, qpos, gait, path, *, grf=None, index=0, phase0=0.0, 
     axes[0].legend(fontsize=6.5, ncol=4, loc="upper right")
     if g is not None:
         ax = axes[3]
-        bw = float(gait.body_mass) * 9.81
+        bw = float(gait.body_mass) * GRAVITY
         ax.plot(t, (g[:, 0, 1] + g[:, 1, 1]) / bw, color=RIGHT_COLOR, lw=1.2, label="sim right")
         ax.plot(t, (g[:, 2, 1] + g[:, 3, 1]) / bw, color=LEFT_COLOR, lw=1.2, label="sim left")
         if gait.grf is not None:

@@ -44,9 +44,10 @@ from .control.paper import THETA_DES
 from .controller import ControllerSpec, is_legacy, spec_from_legacy
 from .cost import barrier, cost as cost_fn
 from .muscles import ce_step, ce_velocity, equilibrium_l_ce  # noqa: F401  (re-exported)
-from .params import (DEFAULT_MUSCLES, PAPER_S, ActivationParams, BodyParams, ContactParams,  # noqa: F401
-                     ControllerParams, CostParams, EstimationParams, EventParams, JointLimitParams,
-                     MuscleParams, SimParams, muscle_set)
+from .params import (DEFAULT_MUSCLES, DT_MAX, GRAVITY, INITIAL_LOAD_SHARE, PAPER_S,  # noqa: F401
+                     STANCE_LOAD_REG_N, ActivationParams, BodyParams, ContactParams, ControllerParams,
+                     CostParams, EstimationParams, EventParams, JointLimitParams, MuscleParams,
+                     SimParams, muscle_set)
 from .sensors import Sensors
 from .summary import Summary
 
@@ -175,8 +176,10 @@ def sensors_of(st: Statics, state: SimState, qvel, f_se, load, pos) -> Sensors:
     a separate argument so that the implicit step can differentiate the torque outputs)."""
     qpos = state.qpos
     foot_x = 0.5 * (pos[0::2, 0] + pos[1::2, 0])
-    # hip x minus the load-weighted stance-foot x (SIMBICON's d)
-    d_stance = qpos[0] - ((load * foot_x).sum() + foot_x.mean()) / (load.sum() + 1.0)
+    # hip x minus the load-weighted stance-foot x (SIMBICON's d), the feet's mean weighted
+    # STANCE_LOAD_REG_N (1 N) beside the loads
+    d_stance = qpos[0] - ((load * foot_x).sum() + STANCE_LOAD_REG_N * foot_x.mean()) / \
+        (load.sum() + STANCE_LOAD_REG_N)
     return Sensors(theta=_legs(qpos), theta_dot=_legs(qvel), pitch=qpos[2], pitch_rate=qvel[2],
                    f_se=f_se, l_ce=state.l_ce, v_ce=state.v_ce, load=load, contact=state.foot_on,
                    phase=Clock.phase(state.phase0, state.t, st.stride_time),
@@ -262,7 +265,7 @@ def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, p
     tau_lim = body.joint_limit_torques(qpos, qvel, st.jl)
     pen = jnp.stack([jnp.mean(state.act ** 3),
                      jnp.sum(jnp.maximum(load / st.body_weight - st.costp.grf_max_bw, 0.0) ** 2),
-                     jnp.sum((tau_lim / 100.0) ** 2)])
+                     jnp.sum((tau_lim / st.costp.limit_scale_nm) ** 2)])
     q_mus = jnp.zeros(9, qpos.dtype).at[3:6].set(tau_legs[0]).at[6:9].set(tau_legs[1])
     tau_sq = state.tau_sq + st.dt * jnp.stack([jnp.sum(tau_res ** 2), jnp.sum(tau_legs ** 2)])
     q_push = _push_force(st, state, push) if (push is not None or st.sp.push_force) else 0.0
@@ -465,7 +468,7 @@ def initial_state(st: Statics, params: dict, tables: Tables, q0_legs, qd0_legs, 
         alive=jnp.array(True), fallen=jnp.array(False), diverged=jnp.array(False),
         fall_time=jnp.asarray(st.sp.t_final, dtype),
     )
-    load = jnp.full(2, 0.5 * st.body_weight, dtype)
+    load = jnp.full(2, INITIAL_LOAD_SHARE * st.body_weight, dtype)
     ctrl = st.controller
     f_se = jnp.zeros((2, 9), dtype)
     for _ in range(2):
@@ -634,8 +637,8 @@ class Simulator:
 
         if not (sim_params.t_final > 0):
             raise ValueError(f"t_final must be > 0, got {sim_params.t_final}")
-        if not (0 < sim_params.dt <= 0.01):
-            raise ValueError(f"dt must be in (0, 0.01] s, got {sim_params.dt}")
+        if not (0 < sim_params.dt <= DT_MAX):
+            raise ValueError(f"dt must be in (0, {DT_MAX:g}] s, got {sim_params.dt}")
         sim_params.check()
         if feedforward not in FEEDFORWARDS:
             raise ValueError(f"unknown feedforward {feedforward!r} (choose from {', '.join(FEEDFORWARDS)})")
@@ -653,7 +656,7 @@ class Simulator:
         self.data0 = mjx.make_data(self.mx)
         self.statics = Statics(
             geom=self.geom, hip_height=self.geom.l_thigh + self.geom.l_shank + self.geom.ankle_height,
-            body_weight=bp.mass * 9.81, stride_time=float(self.gait.stride_time),
+            body_weight=bp.mass * GRAVITY, stride_time=float(self.gait.stride_time),
             speed=float(self.gait.speed), dt=sim_params.dt,
             mp=muscle_params, ap=activation_params, cp=contact_params, jl=joint_limits,
             spec=spec, costp=cost_params, sp=sim_params)

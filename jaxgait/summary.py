@@ -30,7 +30,7 @@ class Summary:
       t_final:      ()   simulated horizon t_f (s).
       effort:       ()   time mean of the mean cubed activation (CostParams.lam_effort).
       grf_excess:   ()   time mean of Σ_feet max(F_y/(m g) - grf_max_bw, 0)² (CostParams.lam_grf).
-      limit_sq:     ()   time mean of Σ_joints (τ_limit / 100 N·m)² (CostParams.lam_limit).
+      limit_sq:     ()   time mean of Σ_joints (τ_limit / CostParams.limit_scale_nm)² (CostParams.lam_limit).
       trajectory:   dict of decimated arrays (time, qpos, act, grf, ...) or None.
     """
 

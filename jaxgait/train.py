@@ -316,20 +316,19 @@ def _figure(warnings: list, name: str, fn, *a, **kw) -> None:
 def rollout_best_and_paper(sim, best_s, paper_genome):
     """One recorded rollout of [best genome, the paper's s (+ this config's other genes); the
     latter only when the controller has the paper's s] and their robust costs
-    (:meth:`Simulator.cost`, what the optimizer minimises): (summary, best metrics, paper
-    metrics or None)."""
+    (:meth:`Simulator.cost`, what the optimizer minimises), each genome alone (a batch of one,
+    as ``evaluate`` re-simulates it): (summary of the best, best metrics, paper metrics or None)."""
     import jax.numpy as jnp
-    rows = [best_s] + ([] if paper_genome is None else [paper_genome])
-    s = np.stack([np.asarray(g, np.float32) for g in rows])
-    summary = recorded_rollout(sim, s)
-    metrics = [run_metrics(summary, sim, i) for i in range(len(rows))]
-    if sim.sim_params.robust_samples <= 1:           # one sample: the robust cost is the rollout's
-        robust = [m["cost_nominal"] for m in metrics]
-    else:
-        robust = np.asarray(sim.cost(jnp.asarray(s)), np.float64).tolist()
-    for m, c in zip(metrics, robust):
+    out = []
+    for g in [best_s] + ([] if paper_genome is None else [paper_genome]):
+        s = np.asarray(g, np.float32)[None]
+        summary = recorded_rollout(sim, s)
+        m = run_metrics(summary, sim, 0)
+        c = (m["cost_nominal"] if sim.sim_params.robust_samples <= 1     # one sample: the rollout's
+             else float(np.asarray(sim.cost(jnp.asarray(s)), np.float64)[0]))
         m["cost_robust"] = None if c is None or not np.isfinite(c) else float(c)
-    return summary, metrics[0], (metrics[1] if len(rows) > 1 else None)
+        out.append((summary, m))
+    return out[0][0], out[0][1], (out[1][1] if len(out) > 1 else None)
 
 
 def scales_of(sim, genome) -> np.ndarray | None:
@@ -416,9 +415,11 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
     secs = timing["seconds"]
     result = {
         "best_s": np.asarray(best_s, np.float64).tolist(),
-        # the GA's (robust) cost of best_s, Simulator.cost; "cost_robust" is the same number
+        # the search's cost of best_s (Simulator.cost inside its generation's batch); the
+        # re-simulated costs of the same genome, alone, are "cost_robust" / "cost_nominal" (what
+        # evaluate reproduces): a chaotic gait makes them differ in round-off (docs/results.md §0.5)
         "best_cost": best_cost,
-        "cost_robust": best_cost,
+        "cost_robust": metrics["cost_robust"],
         "cost_nominal": metrics["cost_nominal"],
         "ga_best_s": ga_best_s.tolist(),
         "ga_best_cost": ga_best_cost,
@@ -450,7 +451,9 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
     }
     result = write_outputs(out, sim, cfg, best_s, hist, summary, result)
     paper_txt = "n/a" if paper_cost is None else f"{paper_cost:.6g}"
-    print(f"best cost {best_cost:.6g} (paper's s: {paper_txt}; robust costs); "
+    resim = "n/a" if metrics["cost_robust"] is None else f"{metrics['cost_robust']:.6g}"
+    print(f"search's best cost {best_cost:.6g} (re-simulated alone: {resim}; paper's s: "
+          f"{paper_txt}; robust costs); "
           f"s = [{' '.join(f'{x:.3g}' for x in best_s)}]; results in {out}")
     return 0
 

@@ -498,11 +498,15 @@ def test_train_writes_opensim_files_model_and_metrics(tiny):
     res = jio.read_json(out / "result.json")
     metrics = jio.read_json(out / "metrics.json")
     assert set(metrics) == set(jeval.METRIC_KEYS)
-    assert res["cost_robust"] == res["best_cost"] == res["cost_history"]["best_ever"][-1]
+    assert res["best_cost"] == res["cost_history"]["best_ever"][-1]      # the search's figure
+    assert res["cost_robust"] == metrics["cost_robust"]                  # the re-simulated one
     assert res["cost_nominal"] == metrics["cost_nominal"]
     # robust_samples = 1 (quick): the robust cost is the nominal rollout's
     assert metrics["cost_robust"] == pytest.approx(metrics["cost_nominal"])
     assert metrics["cost_nominal"] == pytest.approx(res["best_cost"], rel=1e-4)
+    # evaluate re-simulates the genome alone, as train did for cost_robust / cost_nominal
+    again, _, _ = jeval.evaluate_result(out)
+    assert (again["cost_nominal"], again["cost_robust"]) == (res["cost_nominal"], res["cost_robust"])
     assert metrics["stride_time_s"] is None and metrics["strides_used"] == 0   # 0.1 s: no stride
     _, t, cols = opensim_io.read_sto(out / "grf.mot")
     assert list(cols)[:6] == ["ground_force_vx", "ground_force_vy", "ground_force_vz",

@@ -21,13 +21,15 @@ from dataclasses import dataclass
 
 import jax.numpy as jnp
 
+from ..params import PHASE_HOLD
+
 CLOCK_MODES = ("free", "reset", "sync")
 
 
 @dataclass(frozen=True)
 class Clock:
     mode: str = "free"
-    hold: float = 0.97
+    hold: float = PHASE_HOLD
 
     def __post_init__(self):
         if self.mode not in CLOCK_MODES:
