@@ -186,12 +186,11 @@ class TrainConfig:
 
     def ga_params(self, population: int | None = None):
         from .ga import GAParams
+        # every GAParams field but dim is a TrainConfig field of the same name and meaning
+        shared = {f.name: getattr(self, f.name) for f in dataclasses.fields(GAParams)
+                  if f.name not in ("dim", "population")}
         return GAParams(population=self.population if population is None else population,
-                        lo=self.lo, hi=self.hi, dim=self.genome_dim, elite=self.elite,
-                        tournament=self.tournament, crossover=self.crossover,
-                        crossover_rate=self.crossover_rate, sbx_eta=self.sbx_eta,
-                        blx_alpha=self.blx_alpha, mutation_sigma=self.mutation_sigma,
-                        mutation_rate=self.mutation_rate)
+                        dim=self.genome_dim, **shared)
 
     def search_params(self):
         """The static parameters of ``optimizer`` (:mod:`jaxgait.optimizers`)."""
@@ -546,12 +545,10 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ConfigError(f"population must be >= 2, got {cfg.population}")
     if cfg.generations < 1:
         raise ConfigError(f"generations must be >= 1, got {cfg.generations}")
-    if not (math.isfinite(cfg.t_final) and cfg.t_final > 0):
-        raise ConfigError(f"t_final must be > 0 s, got {cfg.t_final}")
-    if not (math.isfinite(cfg.dt) and 0 < cfg.dt <= DT_MAX):
-        raise ConfigError(f"dt must be in (0, {DT_MAX:g}] s, got {cfg.dt}")
-    if cfg.dt > cfg.t_final:
-        raise ConfigError(f"dt ({cfg.dt}) must not exceed t_final ({cfg.t_final})")
+    try:                                          # SimParams.check: t_final, dt, substeps, ...
+        cfg.sim_params().check()
+    except (TypeError, ValueError) as e:
+        raise ConfigError(str(e)) from None
     if not 1 <= cfg.robust_samples <= 64:
         raise ConfigError(f"robust_samples must be in 1..64, got {cfg.robust_samples}")
     if cfg.seed < 0:
@@ -578,20 +575,10 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             raise ConfigError(f"lo of s must be >= 0 (s scales activations), got {min(cfg.lo[i0:i0 + N_S])}")
     if not cfg.cma_sigma > 0:
         raise ConfigError(f"cma_sigma must be > 0, got {cfg.cma_sigma}")
-    if not 0 <= cfg.elite < cfg.population:
-        raise ConfigError(f"elite must be in [0, population), got {cfg.elite}")
-    if cfg.tournament < 1:
-        raise ConfigError(f"tournament must be >= 1, got {cfg.tournament}")
-    if cfg.crossover not in ("sbx", "blx"):
-        raise ConfigError(f"crossover must be 'sbx' or 'blx', got {cfg.crossover!r}")
-    for name in ("crossover_rate", "mutation_rate"):
-        v = getattr(cfg, name)
-        if not 0.0 <= v <= 1.0:
-            raise ConfigError(f"{name} must be in [0, 1], got {v}")
-    for name in ("mutation_sigma", "sbx_eta", "blx_alpha"):
-        v = getattr(cfg, name)
-        if not (math.isfinite(v) and v >= 0):
-            raise ConfigError(f"{name} must be >= 0, got {v}")
+    try:                      # the GA's settings are checked where they live (ga.GAParams)
+        cfg.ga_params()
+    except (TypeError, ValueError) as e:
+        raise ConfigError(str(e).replace("GAParams.", "ga.")) from None
     if cfg.refine_steps < 0:
         raise ConfigError(f"refine_steps must be >= 0, got {cfg.refine_steps}")
     if not (cfg.refine_lr > 0 and cfg.refine_clip > 0):
@@ -604,9 +591,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         cp = cfg.cost_params()
         cfg.muscle_params()
         cfg.contact_params()
-        cfg.sim_params().check()
     except (TypeError, ValueError) as e:
-        raise ConfigError(f"bad cost/muscle/contact/sim parameters: {e}") from None
+        raise ConfigError(f"bad cost/muscle/contact parameters: {e}") from None
     for name in ("lam1", "lam2", "lam_fall", "lam_reserve", "lam_speed", "lam_effort", "lam_grf",
                  "lam_limit", "lam_stride"):
         if not getattr(cp, name) >= 0:

@@ -93,8 +93,10 @@ class GAParams:
         for name in ("crossover_rate", "mutation_rate"):
             if not 0.0 <= float(getattr(self, name)) <= 1.0:
                 raise ValueError(f"GAParams.{name} must be in [0, 1], got {getattr(self, name)}")
-        if float(self.mutation_sigma) < 0 or float(self.sbx_eta) < 0 or float(self.blx_alpha) < 0:
-            raise ValueError("GAParams.mutation_sigma, sbx_eta and blx_alpha must be >= 0")
+        for name in ("mutation_sigma", "sbx_eta", "blx_alpha"):
+            v = float(getattr(self, name))
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"GAParams.{name} must be finite and >= 0, got {v}")
 
     @property
     def lo_array(self) -> jnp.ndarray:

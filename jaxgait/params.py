@@ -663,7 +663,14 @@ class SimParams:
         robust_reduce, robust_design), a robust push without a valid window, or a ``substeps``
         that is not an integer >= 1 or, when > 1, is not with the implicit integrator or does not
         divide t_final / dt, ``decimation``, ``chunk`` and ``remat_chunk`` (an integer >= 0).
-        Called by the config's validation, ``evaluate`` and the Simulator."""
+        Also: t_final > 0, 0 < dt <= DT_MAX, dt <= t_final. Called by the config's validation,
+        ``evaluate`` and the Simulator (the one place these are checked)."""
+        if not (math.isfinite(self.t_final) and self.t_final > 0):
+            raise ValueError(f"t_final must be > 0 s, got {self.t_final}")
+        if not (math.isfinite(self.dt) and 0 < self.dt <= DT_MAX):
+            raise ValueError(f"dt must be in (0, {DT_MAX:g}] s, got {self.dt}")
+        if self.dt > self.t_final:
+            raise ValueError(f"dt ({self.dt}) must not exceed t_final ({self.t_final})")
         for name, allowed in (("integrator", ("implicit", "mjx_euler")), ("robust_reduce", ("max", "mean")),
                               ("robust_design", ("golden", "axes"))):
             if getattr(self, name) not in allowed:

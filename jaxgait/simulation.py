@@ -635,10 +635,6 @@ class Simulator:
 
         mjx = import_mjx()
 
-        if not (sim_params.t_final > 0):
-            raise ValueError(f"t_final must be > 0, got {sim_params.t_final}")
-        if not (0 < sim_params.dt <= DT_MAX):
-            raise ValueError(f"dt must be in (0, {DT_MAX:g}] s, got {sim_params.dt}")
         sim_params.check()
         if feedforward not in FEEDFORWARDS:
             raise ValueError(f"unknown feedforward {feedforward!r} (choose from {', '.join(FEEDFORWARDS)})")

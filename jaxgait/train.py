@@ -129,11 +129,15 @@ def seeded_from(cfg: TrainConfig, run_dir: Path) -> TrainConfig:
     if not set(shared) & set(spec.genes):
         raise UsageError(f"--init-from {run_dir}: its controller shares no gene with this one "
                          f"({list(spec.genes)})")
+    contact = lambda c: dataclasses.asdict(c.contact_params())                  # noqa: E731
     for key, of in (("muscles", lambda c: c.muscles), ("feedforward", lambda c: c.feedforward),
-                    ("contact", lambda c: c.contact_params())):
-        if of(saved) != of(cfg):
+                    ("contact", contact)):
+        a, b = of(saved), of(cfg)
+        if a != b:
+            if isinstance(a, dict):             # only the fields that differ
+                a, b = ({k: d[k] for k in a if a[k] != b[k]} for d in (a, b))
             print(f"{PROG}: warning: --init-from {run_dir} was trained with {key} "
-                  f"{of(saved)!r}, this run uses {of(cfg)!r}", file=sys.stderr)
+                  f"{a!r}, this run uses {b!r}", file=sys.stderr)
     start = {k: (float(v[0]) if v.size == 1 else [float(x) for x in v]) for k, v in shared.items()}
     controller = {**cfg.controller, "values": {**(cfg.controller.get("values") or {}), **start}}
     return build_config(preset=cfg.preset, overrides={**cfg.to_dict(), "controller": controller,

@@ -87,6 +87,9 @@ def test_bad_flags(capsys, tmp_path, argv, needle):
     ("contact_friction.toml", "[contact]\nmu_slide = 1.2\n", "mu_slide"),
     ("contact_law.toml", "[contact]\nnormal_law = \"hunt-crossley\"\n", "contact.normal_law"),
     ("contact_law_number.toml", "[contact]\nnormal_law = 1.0\n", "contact.normal_law"),
+    ("ga_elite.toml", "[ga]\nelite = 40\n", "ga.elite"),
+    ("ga_sbx_nan.toml", "sbx_eta = nan\n", "ga.sbx_eta"),
+    ("dt_over_tf.toml", "t_final = 0.0001\ndt = 0.001\n", "must not exceed t_final"),
     ("contact_hc_stiffness.toml", "[contact]\nnormal_law = \"hunt_crossley\"\nhc_stiffness = 0.0\n",
      "contact.hc_stiffness"),
 ])
@@ -387,7 +390,8 @@ def test_init_from_starts_at_the_saved_genome(tiny_run, tmp_path, capsys):
     jtrain.prepare(jtrain.build_parser().parse_args(["--config", str(soft), "--init-from", str(tiny_run),
                                                      "--out", str(tmp_path / "new2")]))
     err = capsys.readouterr().err
-    assert "warning" in err and "contact" in err and "ky_per_bw=50.0" in err
+    assert "warning" in err and "contact" in err and "'ky_per_bw': 50.0" in err
+    assert "'ky_per_bw': 100.0" in err and "kx_per_bw" not in err     # only the field that differs
     assert "init-from" in run_bad(capsys, tmp_path, ["--init-from", str(tmp_path / "none"),
                                                      "--out", str(tmp_path / "r")])
     # the reflexes with one gene (sol_gf) share only the fixed theta_des with the paper's
