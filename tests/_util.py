@@ -43,9 +43,15 @@ def initial(sim, genome, speed=None):
     from jaxgait import simulation as S
 
     v0 = jnp.asarray(sim.gait.speed if speed is None else speed, sim.dtype)
-    fn = jax.jit(lambda g, v: S.initial_state(sim.statics, params_of(sim, g), sim.tables,
-                                              sim._q0, sim._qd0, v))
-    return fn(jnp.asarray(genome, sim.dtype), v0)
+    held = _INITIAL.get(id(sim))
+    if held is None or held[0] is not sim:            # one compiled function per simulator
+        fn = jax.jit(lambda g, v: S.initial_state(sim.statics, params_of(sim, g), sim.tables,
+                                                  sim._q0, sim._qd0, v))
+        held = _INITIAL[id(sim)] = (sim, fn)
+    return held[1](jnp.asarray(genome, sim.dtype), v0)
+
+
+_INITIAL: dict = {}
 
 
 def stepper(sim, genome):
