@@ -59,7 +59,7 @@ from typing import Any
 import numpy as np
 
 from .controller import ControllerSpec, is_legacy, spec_from_legacy
-from .params import (DT_MAX, FEEDFORWARDS, LEGACY_CONTACT, MUSCLE_SETS, NORMAL_LAWS, PAPER_S,  # noqa: F401
+from .params import (FEEDFORWARDS, LEGACY_CONTACT, MUSCLE_SETS, NORMAL_LAWS, PAPER_S,  # noqa: F401
                      ContactParams, CostParams, MuscleParams, SimParams, muscle_set)
 
 N_S = 9
@@ -541,8 +541,6 @@ def _bounds(name: str, v, n: int, genes=()) -> tuple[float, ...]:
 
 def validate(cfg: TrainConfig) -> TrainConfig:
     """Raise ConfigError (one line) for the first invalid value."""
-    if cfg.population < 2:
-        raise ConfigError(f"population must be >= 2, got {cfg.population}")
     if cfg.generations < 1:
         raise ConfigError(f"generations must be >= 1, got {cfg.generations}")
     try:                                          # SimParams.check: t_final, dt, substeps, ...
@@ -575,7 +573,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             raise ConfigError(f"lo of s must be >= 0 (s scales activations), got {min(cfg.lo[i0:i0 + N_S])}")
     if not cfg.cma_sigma > 0:
         raise ConfigError(f"cma_sigma must be > 0, got {cfg.cma_sigma}")
-    try:                      # the GA's settings are checked where they live (ga.GAParams)
+    try:                      # population and the GA's settings: checked where they live (ga.GAParams)
         cfg.ga_params()
     except (TypeError, ValueError) as e:
         raise ConfigError(str(e).replace("GAParams.", "ga.")) from None

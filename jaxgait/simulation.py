@@ -44,7 +44,7 @@ from .control.paper import THETA_DES
 from .controller import ControllerSpec, is_legacy, spec_from_legacy
 from .cost import barrier, cost as cost_fn
 from .muscles import ce_step, ce_velocity, equilibrium_l_ce  # noqa: F401  (re-exported)
-from .params import (DEFAULT_MUSCLES, DT_MAX, GRAVITY, INITIAL_LOAD_SHARE, PAPER_S,  # noqa: F401
+from .params import (DEFAULT_MUSCLES, GRAVITY, INITIAL_LOAD_SHARE, PAPER_S,  # noqa: F401
                      STANCE_LOAD_REG_N, ActivationParams, BodyParams, ContactParams, ControllerParams,
                      CostParams, EstimationParams, EventParams, JointLimitParams, MuscleParams,
                      SimParams, muscle_set)

@@ -40,18 +40,16 @@ def params_of(sim, genome):
 def initial(sim, genome, speed=None):
     """The simulator's initial state (right heel strike) for one genome, jitted (run op by op,
     MJX's kinematics take seconds; the rollouts jit it too)."""
-    from jaxgait import simulation as S
-
     v0 = jnp.asarray(sim.gait.speed if speed is None else speed, sim.dtype)
-    held = _INITIAL.get(id(sim))
-    if held is None or held[0] is not sim:            # one compiled function per simulator
-        fn = jax.jit(lambda g, v: S.initial_state(sim.statics, params_of(sim, g), sim.tables,
-                                                  sim._q0, sim._qd0, v))
-        held = _INITIAL[id(sim)] = (sim, fn)
-    return held[1](jnp.asarray(genome, sim.dtype), v0)
+    return _initial_fn(sim)(jnp.asarray(genome, sim.dtype), v0)
 
 
-_INITIAL: dict = {}
+@functools.lru_cache(maxsize=None)
+def _initial_fn(sim):
+    """One compiled initial_state per simulator (a Simulator hashes by identity)."""
+    from jaxgait import simulation as S
+    return jax.jit(lambda g, v: S.initial_state(sim.statics, params_of(sim, g), sim.tables,
+                                                sim._q0, sim._qd0, v))
 
 
 def stepper(sim, genome):
