@@ -12,7 +12,9 @@ compile-and-first-run time, the best of ``--repeats`` timed generations and the 
 
     python experiments/gpu_multirate.py --sizes 1024 4096 16384 --substeps 1 4 [--t-final 10] [--out FILE]
 
-``--pairs P:N ...`` times only the listed (population, substeps) pairs.
+``--pairs P:N[:B] ...`` times only the listed (population, substeps[, bookkeeping]) triples;
+B = ``body`` runs the bookkeeping once per body step (``SimParams.bookkeeping``), ``substep``
+(default) after every step of dt.
 """
 from __future__ import annotations
 
@@ -37,12 +39,14 @@ def bare_rate(batch: int, dt: float, steps: int = 2000) -> float:
     return rate(batch, steps, dt)
 
 
-def generation(cfg, genome, P: int, substeps: int, t_final: float, repeats: int, seed: int = 0) -> dict:
+def generation(cfg, genome, P: int, substeps: int, t_final: float, repeats: int, seed: int = 0,
+               bookkeeping: str = "substep") -> dict:
     from jaxgait.evaluate import build_simulator
 
     from benchmark_rollout import substep_overrides
 
-    sim = build_simulator(cfg, t_final=t_final, sim_overrides=substep_overrides(substeps))
+    sim = build_simulator(cfg, t_final=t_final,
+                          sim_overrides={**substep_overrides(substeps), "bookkeeping": bookkeeping})
     rng = np.random.default_rng(seed)
     pop = jnp.asarray(genome[None] * (1 + 0.01 * rng.standard_normal((P, genome.size))), jnp.float32)
     t0 = time.perf_counter()
@@ -53,9 +57,21 @@ def generation(cfg, genome, P: int, substeps: int, t_final: float, repeats: int,
         t0 = time.perf_counter()
         jax.block_until_ready(sim.cost(pop))
         best = min(best, time.perf_counter() - t0)
-    return {"population": P, "substeps": substeps, "t_final": t_final, "dt": sim.sim_params.dt,
+    return {"population": P, "substeps": substeps, "bookkeeping": bookkeeping, "t_final": t_final, "dt": sim.sim_params.dt,
             "first_s": first, "generation_s": best, "steps_per_s": P * sim.n_steps / best,
             "cost_median": float(np.median(c)), "cost_max": float(np.max(c))}
+
+
+def _triple(text: str):
+    """"P:N[:B]" -> (P, N, B); exit 2 on a malformed one."""
+    parts = text.split(":")
+    try:
+        if len(parts) not in (2, 3) or (len(parts) == 3 and parts[2] not in ("substep", "body")):
+            raise ValueError
+        return int(parts[0]), int(parts[1]), parts[2] if len(parts) == 3 else "substep"
+    except ValueError:
+        print(f"gpu_multirate: --pairs wants P:N or P:N:substep|body, got {text!r}", file=sys.stderr)
+        sys.exit(2)
 
 
 def main(argv=None):
@@ -63,7 +79,7 @@ def main(argv=None):
     ap.add_argument("--run", default=str(ROOT / "experiments/results/cpu_reflex_default"))
     ap.add_argument("--sizes", type=int, nargs="+", default=[1024, 4096])
     ap.add_argument("--substeps", type=int, nargs="+", default=[1, 4])
-    ap.add_argument("--pairs", nargs="*", help="P:N pairs instead of sizes × substeps")
+    ap.add_argument("--pairs", nargs="*", help="P:N[:B] triples instead of sizes × substeps")
     ap.add_argument("--t-final", type=float, default=10.0)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--out", help="write the JSON here as well")
@@ -72,13 +88,13 @@ def main(argv=None):
     from jaxgait.evaluate import read_result
 
     _, genome, cfg = read_result(args.run)
-    pairs = ([tuple(int(x) for x in p.split(":")) for p in args.pairs] if args.pairs
-             else [(P, n) for P in args.sizes for n in args.substeps])
+    pairs = ([_triple(p) for p in args.pairs] if args.pairs
+             else [(P, n, "substep") for P in args.sizes for n in args.substeps])
     out = {"device": str(jax.devices()[0]), "jax": jax.__version__, "run": args.run, "rows": [], "bare": {}}
-    for P, n in pairs:
+    for P, n, book in pairs:
         if P not in out["bare"]:
             out["bare"][P] = bare_rate(P, cfg.dt)
-        row = generation(cfg, genome, P, n, args.t_final, args.repeats)
+        row = generation(cfg, genome, P, n, args.t_final, args.repeats, bookkeeping=book)
         row["bare_mjx_steps_per_s"] = out["bare"][P]
         row["bare_generation_s"] = P * round(args.t_final / cfg.dt) / out["bare"][P]
         row["ratio_vs_bare"] = row["steps_per_s"] / out["bare"][P]

@@ -609,6 +609,15 @@ class SimParams:
     #: integrator; t_final / dt, ``decimation`` and ``chunk`` must be multiples of it.
     #: docs/simulation.md has its convergence test.
     substeps: int = 1
+    #: With substeps > 1 [not in paper] (issue 12 §2): where the bookkeeping runs — the trunk
+    #: COM height's extremes and barrier, the fall and divergence checks and the freeze of a
+    #: fallen or diverged individual. "substep" (the default; saved runs re-simulate as they were
+    #: trained): after every step of dt. "body": once per body step, the barrier integrated by
+    #: the rectangle rule over substeps × dt and a fall detected at the body step's end (at most
+    #: (substeps - 1) dt late); a live individual's trajectory is unchanged. On a GPU at batch
+    #: 4096 the step is bound by kernel launches (docs/benchmarks.md), and this bookkeeping is
+    #: ~78 of the step's 209 kernels. A numerical choice.
+    bookkeeping: str = "substep"
     #: Record every ``decimation`` steps when a trajectory is requested.
     decimation: int = 10
     #: Fall detection: trunk COM below this fraction of its initial height.
@@ -672,7 +681,7 @@ class SimParams:
         if self.dt > self.t_final:
             raise ValueError(f"dt ({self.dt}) must not exceed t_final ({self.t_final})")
         for name, allowed in (("integrator", ("implicit", "mjx_euler")), ("robust_reduce", ("max", "mean")),
-                              ("robust_design", ("golden", "axes"))):
+                              ("robust_design", ("golden", "axes")), ("bookkeeping", ("substep", "body"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"sim.{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
         if self.robust_push and not (self.robust_push_t0 >= 0 and self.robust_push_duration > 0):

@@ -239,7 +239,8 @@ def _implicit_solve(st: Statics, M, D, qfrc_smooth, qpos, qvel):
     return qpos + st.dt * qvel_new, qvel_new
 
 
-def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, push=None, rigid=None):
+def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, push=None, rigid=None,
+         account: bool = True):
     """One step of one individual; returns (new state, grf (4, 2)) (the MJX data is not carried).
 
     params: the controller's parameter dict (:meth:`ControllerSpec.param_dict` of the genome).
@@ -247,6 +248,8 @@ def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, p
     trunk COM (:func:`_push_force`).
     rigid: None (MJX evaluates M and the bias forces at this state) or (M (9, 9), b (9,)) held
     from the start of a multi-rate body step (:func:`body_step`).
+    account: False leaves out :func:`_account` (trunk height, barrier, fall and divergence
+    checks, the freeze): the sub-steps of a body step with ``SimParams.bookkeeping = "body"``.
     """
     ctrl = st.controller
     qpos, qvel = state.qpos, state.qvel
@@ -287,17 +290,24 @@ def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, p
     on, strike, t_off = foot_events(st, state, load)
     phase0 = st.clock.update(state.phase0, state.t, strike, on, st.dt, st.stride_time)
 
-    t = state.t + st.dt
-    com = body.trunk_com(st.geom, qpos_new, st.hip_height)
     new = dataclasses.replace(
         state, qpos=qpos_new, qvel=qvel_new, act=act, l_ce=l_ce, v_ce=(l_ce - state.l_ce) / st.dt,
-        anchor=anchor, t=t, phase0=phase0, ctrl=ctrl_state, foot_on=on, t_off=t_off,
+        anchor=anchor, t=state.t + st.dt, phase0=phase0, ctrl=ctrl_state, foot_on=on, t_off=t_off,
         heel_strikes=state.heel_strikes + strike.astype(jnp.int32),
-        y_min=jnp.minimum(state.y_min, com[1]), y_max=jnp.maximum(state.y_max, com[1]),
-        barrier_sum=state.barrier_sum + barrier(com[1], state.y_init, st.costp) * st.dt,
         tau_sq=tau_sq, pen_sum=state.pen_sum + st.dt * pen,
     )
-    return _safety(st, state, new, com, grf)
+    return _account(st, state, new, grf, st.dt) if account else (new, grf)
+
+
+def _account(st: Statics, old: SimState, new: SimState, grf, h):
+    """The bookkeeping after ``h`` seconds of simulation from ``old`` to ``new``: the trunk COM
+    height's extremes and the barrier ∫ B(y) dt (rectangle rule over h, [KJ] Eq. 15), then
+    :func:`_safety` (fall, divergence, freeze). Returns (state, grf (4, 2), zero if frozen)."""
+    com = body.trunk_com(st.geom, new.qpos, st.hip_height)
+    new = dataclasses.replace(
+        new, y_min=jnp.minimum(old.y_min, com[1]), y_max=jnp.maximum(old.y_max, com[1]),
+        barrier_sum=old.barrier_sum + barrier(com[1], old.y_init, st.costp) * h)
+    return _safety(st, old, new, com, grf)
 
 
 def rigid_terms(mx, data, qpos, qvel):
@@ -311,7 +321,11 @@ def body_step(st: Statics, mx, data, params: dict, tables: Tables, state: SimSta
     """``SimParams.substeps`` = N steps of dt that share M and b from one MJX evaluation at the
     start (multi-rate stepping): contact, muscles, controller, the implicit matrix D and the
     solve (M - dt D) q̈ = Q - b run at every sub-step; M and b are those of the body step's first
-    state. N = 1 is :func:`step`.
+    state. N = 1 is :func:`step`. With ``SimParams.bookkeeping = "body"`` the sub-steps run the
+    physics only and :func:`_account` (trunk height, barrier, fall, divergence, freeze) runs once,
+    after the N-th: the trajectory of a live individual is the same, the barrier is sampled every
+    N dt, a fall is seen up to (N - 1) dt later, and a diverging individual goes back to the body
+    step's first state.
 
     Returns (state after N sub-steps, grf (4, 2) of the last, peak (2,): the largest vertical
     load of each foot (N) over the N sub-steps, for the recorded GRF peak)."""
@@ -320,9 +334,14 @@ def body_step(st: Statics, mx, data, params: dict, tables: Tables, state: SimSta
         state, grf = step(st, mx, data, params, tables, state, push)
         return state, grf, _foot_loads(grf)
     rigid = rigid_terms(mx, data, state.qpos, state.qvel)
-    state, grfs = jax.lax.scan(lambda s, _: step(st, mx, data, params, tables, s, push, rigid),
-                               state, None, length=n)
-    return state, grfs[-1], jnp.max(jax.vmap(_foot_loads)(grfs), axis=0)
+    per_sub = st.sp.bookkeeping == "substep"
+    new, grfs = jax.lax.scan(lambda s, _: step(st, mx, data, params, tables, s, push, rigid, per_sub),
+                             state, None, length=n)
+    peak = jnp.max(jax.vmap(_foot_loads)(grfs), axis=0)
+    if per_sub:
+        return new, grfs[-1], peak
+    new, grf = _account(st, state, new, grfs[-1], n * st.dt)
+    return new, grf, jnp.where(state.alive & ~new.diverged, peak, 0.0)
 
 
 def _foot_loads(grf):

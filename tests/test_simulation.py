@@ -451,3 +451,46 @@ def test_multirate_body_step_holds_the_rigid_terms_to_first_order():
         loads = np.asarray(loads)
         np.testing.assert_allclose(np.asarray(peak), loads.max(axis=0), rtol=1e-9)
         assert np.ptp(loads, axis=0).max() > 1.0          # the loads change over the sub-steps
+
+
+def test_body_rate_bookkeeping_keeps_the_trajectory_and_bounds_the_fall_time():
+    """``SimParams.bookkeeping = "body"`` (with substeps = N = 4): the trunk-height barrier,
+    the fall and divergence checks and the freeze run once per body step of N dt instead of after
+    every sub-step. Against "substep" on the same batch (the paper's s, which falls at ~0.5 s; a
+    NaN gene; s = 8): the trajectory of a live individual is the same; the fall is seen at the
+    end of the body step in which "substep" saw it (a multiple of N dt, at most (N - 1) dt
+    later); the NaN individual is flagged at the first body step with its state frozen at the
+    initial one, and the others are what they are in a batch without it; the barrier integral
+    differs only by its coarser quadrature."""
+    n, dt = 4, 2.5e-4
+    base = SimParams(t_final=0.7, substeps=n, decimation=20)
+    batch = jnp.asarray(np.stack([PAPER_S, S_NAN, S_HI]))
+    sub = S.Simulator(sim_params=base).evaluate(batch, record=True)
+    body_sim = S.Simulator(sim_params=dataclasses.replace(base, bookkeeping="body"))
+    bod = body_sim.evaluate(batch, record=True)
+
+    t_sub, t_bod = np.asarray(sub.fall_time), np.asarray(bod.fall_time)
+    assert 0.3 < t_sub[0] < 0.7 and bool(bod.fallen[0])               # the paper's s falls
+    k = t_bod[0] / (n * dt)
+    assert abs(k - round(k)) < 2e-2, t_bod[0]       # at a body step's end (t: a float32 sum of dt)
+    assert 0 <= t_bod[0] - t_sub[0] <= (n - 1) * dt + 1e-6, (t_sub[0], t_bod[0])
+    # while alive, the same trajectory: the bookkeeping does not feed back into the physics (the
+    # two programs fuse differently, and float32 round-off grows in a gait: compared to 0.4 s)
+    q_sub, q_bod = np.asarray(sub.trajectory["qpos"]), np.asarray(bod.trajectory["qpos"])
+    early = np.asarray(sub.trajectory["time"])[0] < 0.4
+    for i in (0, 2):
+        np.testing.assert_allclose(q_bod[i][early], q_sub[i][early], rtol=0, atol=1e-4)
+    # the NaN individual: flagged at the first body step, frozen at the initial state
+    assert bool(bod.diverged[1]) and not bool(bod.diverged[0]) and not bool(bod.diverged[2])
+    assert t_bod[1] == pytest.approx(n * dt, rel=1e-5)
+    q0 = np.asarray(initial(body_sim, PAPER_S).qpos)
+    np.testing.assert_allclose(q_bod[1], np.broadcast_to(q0, q_bod[1].shape), rtol=0, atol=1e-6)
+    clean = body_sim.evaluate(jnp.asarray(np.stack([PAPER_S, PAPER_S, S_HI])), record=True)
+    for i in (0, 2):
+        assert _leaves_equal(_row(bod, i), _row(clean, i)), i
+    # the barrier: the same integral by the rectangle rule on a grid N times coarser, taken at
+    # each body step's end; for a trunk that falls, B grows exponentially, so the coarse rule
+    # (and the later detection) lies above the fine one, by a few per cent (measured 2-7 %)
+    for i in (0, 2):
+        b_sub, b_bod = np.asarray(sub.barrier_mean)[i], np.asarray(bod.barrier_mean)[i]
+        assert b_sub <= b_bod <= 1.1 * b_sub, (i, b_sub, b_bod)

@@ -79,6 +79,8 @@ def test_bad_flags(capsys, tmp_path, argv, needle):
     ("substeps_tf.toml", "t_final = 1.0005\n[sim]\nsubsteps = 4\ndecimation = 20\n", "t_final / dt = 4002"),
     ("substeps_euler.toml", "[sim]\nsubsteps = 2\nintegrator = \"mjx_euler\"\n", "implicit"),
     ("robust_design.toml", "[sim]\nrobust_design = \"axis\"\n", "robust_design"),
+    ("bookkeeping.toml", "[sim]\nsubsteps = 4\ndecimation = 20\nbookkeeping = \"sometimes\"\n",
+     "sim.bookkeeping"),
     ("remat_negative.toml", "[sim]\nremat_chunk = -400\n", "remat_chunk"),
     ("remat_substeps.toml", "[sim]\nsubsteps = 4\ndecimation = 20\nremat_chunk = 402\n",
      "remat_chunk = 402"),

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Issue 12 on one GPU: the bookkeeping once per body step (SimParams.bookkeeping = "body")
+# against after every sub-step, in one call:
+#   1. a search generation (Simulator.cost, 10 s, the default walker jittered by 1 %) beside bare
+#      mjx.step at the same batch (experiments/gpu_multirate.py);
+#   2. the paper-scale search with the default controller, 4096 x 10 s x 30 generations
+#      (experiments/configs/default_gpu_scale.toml, from experiments/results/cpu_reflex_default).
+# Usage: bash experiments/gpu_bookkeeping.sh OUT [LIMIT_1 LIMIT_2 (s)]
+# OUT gets: gpu.txt, multirate.json, scale_result.json, scale_metrics.json, log.txt.
+set -u
+out=$1
+l1=${2:-240}; l2=${3:-300}
+mkdir -p "$out"
+log="$out/log.txt"
+{ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
+  python -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"
+} > "$out/gpu.txt" 2>&1
+step() {  # step NAME LIMIT CMD...
+  local name=$1 limit=$2; shift 2
+  local t0=$SECONDS
+  timeout "$limit" "$@" >> "$log" 2>&1
+  echo "== $name: rc=$? in $((SECONDS - t0)) s" >> "$log"
+}
+step multirate "$l1" python experiments/gpu_multirate.py \
+  --pairs 4096:4:substep 4096:4:body 4096:8:body 1024:4:body 16384:4:body \
+  --t-final 10 --out "$out/multirate.json"
+step scale "$l2" python -m jaxgait.train --config experiments/configs/default_gpu_scale.toml \
+  --init-from experiments/results/cpu_reflex_default --out /tmp/default_scale --no-progress
+cp /tmp/default_scale/result.json "$out/scale_result.json" 2>/dev/null
+cp /tmp/default_scale/metrics.json "$out/scale_metrics.json" 2>/dev/null
+grep -v -i warp "$log" | grep "==\|per generation\|best cost\|Error" | tail -20
