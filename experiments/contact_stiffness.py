@@ -50,11 +50,7 @@ def main(argv=None) -> int:
         print(f"contact_stiffness: error: --seconds, --scales and --vmax must be > 0, got "
               f"{bad or a.seconds}", file=sys.stderr)
         return 2
-    try:
-        _, genome, cfg = evaluate.read_result(a.run)
-    except Exception as e:          # a missing or malformed run: one line, exit 2
-        print(f"contact_stiffness: error: {a.run}: {str(e).splitlines()[0]}", file=sys.stderr)
-        return 2
+    _, genome, cfg = evaluate.read_run("contact_stiffness", a.run)   # exit 2 on a bad run
     base = cfg.contact_params()         # the constants the run was trained with
     rows = []
     for k in a.scales:

@@ -56,9 +56,9 @@ def main(argv=None):
     ap.add_argument("--json", help="write the table's numbers here")
     args = ap.parse_args(argv)
 
-    from jaxgait.evaluate import read_result
+    from jaxgait.evaluate import read_run
 
-    _, genome, cfg = read_result(args.run)
+    _, genome, cfg = read_run("convergence_substeps", args.run)          # exit 2 on a bad run
     runs = [run(cfg, genome, dt, n, args.t_final) for dt, n in CASES]
     ref = runs[0]
     lines = [f"Run {Path(args.run).name}, {args.t_final:g} s; reference implicit dt = 0.125 ms; early window "

@@ -12,7 +12,8 @@ without a fall can be read off one table.
         [--genes NAME ...] [--out FILE]
 
 ``--random N --sigma S [--seed K]`` instead samples N genomes about the saved one, every gene
-g_i + S (hi_i − lo_i) z (z ~ N(0, 1), clipped to the bounds; the first row is the saved genome),
+g_i + S (hi_i − lo_i) z (z ~ N(0, 1), clipped to the bounds; with ``--genes``, only those genes
+move; the first row is the saved genome),
 and lists the walkers (no fall) by stride time: how far the cadence is from the saved gait's
 in a whole neighbourhood, not along one gene at a time.
 """
@@ -63,11 +64,7 @@ def main(argv=None) -> int:
     from jaxgait import evaluate as ev
     from jaxgait.io import atomic_write_json
 
-    try:
-        _, genome, cfg = ev.read_result(a.run)
-    except Exception as e:                                         # noqa: BLE001
-        print(f"gene_sensitivity: {a.run}: {e}", file=sys.stderr)
-        return 2
+    _, genome, cfg = ev.read_run("gene_sensitivity", a.run)        # exit 2 on a bad run
     names = gene_labels(cfg)
     lo = np.broadcast_to(np.asarray(cfg.lo, np.float64), genome.shape)
     hi = np.broadcast_to(np.asarray(cfg.hi, np.float64), genome.shape)
@@ -77,7 +74,7 @@ def main(argv=None) -> int:
         return 2
     index = [i for i, n in enumerate(names) if a.genes is None or n in a.genes]
     if a.random:
-        genomes = sampled(np.asarray(genome, np.float64), lo, hi, a.random, a.sigma, a.seed)
+        genomes = sampled(np.asarray(genome, np.float64), lo, hi, a.random, a.sigma, a.seed, index)
         labels = [None] + [("random", k) for k in range(1, a.random)]
     else:
         genomes, labels = variants(np.asarray(genome, np.float64), lo, hi, a.steps, index)
@@ -114,6 +111,7 @@ def main(argv=None) -> int:
     if a.out:
         atomic_write_json(a.out, {"run": str(a.run), "seconds": a.seconds, "steps": a.steps,
                                   "random": a.random, "sigma": a.sigma, "seed": a.seed,
+                                  "genes": [names[i] for i in index],
                                   "wall_s": wall, "rows": rows})
     return 0
 
@@ -126,9 +124,12 @@ def print_table(rows, fmt) -> None:
               f"{fmt(r['grf_vertical_peak_bw']):>6s}")
 
 
-def sampled(genome, lo, hi, n: int, sigma: float, seed: int) -> np.ndarray:
-    """(n, D): the saved genome, then n − 1 samples g + sigma (hi − lo) z, clipped to [lo, hi]."""
+def sampled(genome, lo, hi, n: int, sigma: float, seed: int, index=None) -> np.ndarray:
+    """(n, D): the saved genome, then n − 1 samples g + sigma (hi − lo) z, clipped to [lo, hi];
+    z is zero outside the genes of ``index`` (None: all genes move)."""
     z = np.random.default_rng(seed).standard_normal((n, genome.size))
+    if index is not None:
+        z[:, np.setdiff1d(np.arange(genome.size), index)] = 0.0
     out = np.clip(genome[None] + sigma * (hi - lo) * z, lo, hi)
     out[0] = genome
     return out

@@ -85,9 +85,9 @@ def main(argv=None):
     ap.add_argument("--out", help="write the JSON here as well")
     args = ap.parse_args(argv)
 
-    from jaxgait.evaluate import read_result
+    from jaxgait.evaluate import read_run
 
-    _, genome, cfg = read_result(args.run)
+    _, genome, cfg = read_run("gpu_multirate", args.run)          # exit 2 on a bad run
     pairs = ([_triple(p) for p in args.pairs] if args.pairs
              else [(P, n, "substep") for P in args.sizes for n in args.substeps])
     out = {"device": str(jax.devices()[0]), "jax": jax.__version__, "run": args.run, "rows": [], "bare": {}}

@@ -85,11 +85,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", help="write the JSON here as well (atomically)")
     a = ap.parse_args(argv)
     run = Path(a.run) if Path(a.run).exists() else ROOT / a.run
-    try:
-        ev.read_result(run)
-    except ValueError as e:          # a missing or malformed run: one line, exit 2
-        print(f"gradient_memory: error: {str(e).splitlines()[0]}", file=sys.stderr)
-        return 2
+    ev.read_run("gradient_memory", run)                            # exit 2 on a bad run
     rows = [measure(run, p, h, r, not a.no_run, a.repeats)
             for p in a.pops for h in a.horizons for r in a.remat]
     out = {"run": a.run, "device": str(jax.devices()[0]), "machine": platform.processor() or platform.machine(),

@@ -43,11 +43,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out")
     a = ap.parse_args(argv)
-    try:
-        _, s0, cfg = ev.read_result(a.run)
-    except ValueError as e:          # a missing or malformed run: one line, exit 2
-        print(f"gradient_probe: error: {str(e).splitlines()[0]}", file=sys.stderr)
-        return 2
+    _, s0, cfg = ev.read_run("gradient_probe", a.run)              # exit 2 on a bad run
     sim = ev.build_simulator(cfg, ev.load_gait_data(cfg.data))
     lo = np.broadcast_to(np.asarray(cfg.lo, np.float64), s0.shape)
     hi = np.broadcast_to(np.asarray(cfg.hi, np.float64), s0.shape)

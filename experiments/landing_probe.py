@@ -90,10 +90,10 @@ def main(argv=None) -> int:
         cases = [("baseline", {})] + [parse_case(c) for c in (a.case or DEFAULT_CASES)]
         if not a.seconds > a.skip >= 0:
             raise ValueError(f"need --seconds > --skip >= 0, got {a.seconds} and {a.skip}")
-        _, genome, cfg = evaluate.read_result(a.run)
-    except Exception as e:          # a bad case, bad times, a missing or malformed run
+    except Exception as e:          # a bad case or bad times: one line, exit 2
         print(f"landing_probe: error: {str(e).splitlines()[0]}", file=sys.stderr)
         return 2
+    _, genome, cfg = evaluate.read_run("landing_probe", a.run)     # exit 2 on a bad run
     spec = cfg.controller_spec()
     if "prestim" in spec.parts:
         print("landing_probe: error: the run already has a prestim part", file=sys.stderr)

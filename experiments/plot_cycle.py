@@ -31,10 +31,10 @@ def main(argv=None):
     import matplotlib.pyplot as plt
 
     from jaxgait import gaitmetrics, muscles
-    from jaxgait.evaluate import build_simulator, load_gait_data, read_result
+    from jaxgait.evaluate import build_simulator, load_gait_data, read_run
     from jaxgait.params import MUSCLE_SHORT
 
-    _, genome, cfg = read_result(args.run)
+    _, genome, cfg = read_run("plot_cycle", args.run)          # exit 2 on a bad run
     sim = build_simulator(cfg, load_gait_data(cfg.data), t_final=args.seconds)
     s = sim.evaluate(jnp.asarray(genome, jnp.float32)[None], record=True)
     tr = {k: np.asarray(v[0]) for k, v in s.trajectory.items()}

@@ -93,11 +93,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None)
     a = p.parse_args(argv)
     from jaxgait import evaluate, io as jio
-    try:
-        _, genome, cfg = evaluate.read_result(a.run)
-    except Exception as e:          # a missing or malformed run: one line, exit 2
-        print(f"touchdown: error: {a.run}: {str(e).splitlines()[0]}", file=sys.stderr)
-        return 2
+    _, genome, cfg = evaluate.read_run("touchdown", a.run)         # exit 2 on a bad run
     sp = cfg.sim_params()
     dec = a.frame_ms * 1e-3 / sp.dt
     if not (a.seconds > a.skip >= 0 and dec >= 1 and abs(dec - round(dec)) < 1e-6

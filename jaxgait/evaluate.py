@@ -267,6 +267,16 @@ def read_result(out_dir) -> tuple[dict, np.ndarray, TrainConfig]:
     return result, s, cfg
 
 
+def read_run(prog: str, out_dir) -> tuple[dict, np.ndarray, TrainConfig]:
+    """:func:`read_result` for a command-line tool (``experiments/*.py``): on a missing or
+    malformed run, one line ``PROG: error: ...`` on stderr, then ``SystemExit(2)``."""
+    try:
+        return read_result(out_dir)
+    except Exception as e:                  # noqa: BLE001 - any unreadable run: one line, exit 2
+        print(f"{prog}: error: {str(e).splitlines()[0] if str(e) else type(e).__name__}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def cycle_params_warning(result: dict) -> str | None:
     """One line when result.json's ``cycle_estimation`` (the CycleEstimationParams a run with
     ``feedforward = "cycle"`` was trained with) differs from the installed defaults, which
