@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Issue 12 on one GPU: the bookkeeping once per body step (SimParams.bookkeeping = "body")
-# against after every sub-step, in one call:
+# against after every sub-step, and the unrolled Gauss-Jordan solve (SimParams.solver = "gauss")
+# against LU, in one call:
 #   1. a search generation (Simulator.cost, 10 s, the default walker jittered by 1 %) beside bare
 #      mjx.step at the same batch (experiments/gpu_multirate.py);
 #   2. the paper-scale search with the default controller, 4096 x 10 s x 30 generations
@@ -22,7 +23,8 @@ step() {  # step NAME LIMIT CMD...
   echo "== $name: rc=$? in $((SECONDS - t0)) s" >> "$log"
 }
 step multirate "$l1" python experiments/gpu_multirate.py \
-  --pairs 4096:4:substep 4096:4:body 4096:8:body 1024:4:body 16384:4:body \
+  --pairs 4096:4:substep:lu 4096:4:body:lu 4096:4:body:gauss 4096:1:substep:gauss 4096:8:body:gauss \
+  16384:4:body:gauss \
   --t-final 10 --out "$out/multirate.json"
 step scale "$l2" python -m jaxgait.train --config experiments/configs/default_gpu_scale.toml \
   --init-from experiments/results/cpu_reflex_default --out /tmp/default_scale --no-progress

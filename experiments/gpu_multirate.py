@@ -12,9 +12,11 @@ compile-and-first-run time, the best of ``--repeats`` timed generations and the 
 
     python experiments/gpu_multirate.py --sizes 1024 4096 16384 --substeps 1 4 [--t-final 10] [--out FILE]
 
-``--pairs P:N[:B] ...`` times only the listed (population, substeps[, bookkeeping]) triples;
-B = ``body`` runs the bookkeeping once per body step (``SimParams.bookkeeping``), ``substep``
-(default) after every step of dt.
+``--pairs P:N[:B[:S]] ...`` times only the listed (population, substeps[, bookkeeping[,
+solver]]); B = ``body`` runs the bookkeeping once per body step (``SimParams.bookkeeping``),
+``substep`` (default) after every step of dt; S = ``gauss`` solves (M - dt D) q̈ = Q by the
+unrolled Gauss–Jordan elimination, ``lu`` (default) by ``jnp.linalg.solve``
+(``SimParams.solver``).
 """
 from __future__ import annotations
 
@@ -40,13 +42,14 @@ def bare_rate(batch: int, dt: float, steps: int = 2000) -> float:
 
 
 def generation(cfg, genome, P: int, substeps: int, t_final: float, repeats: int, seed: int = 0,
-               bookkeeping: str = "substep") -> dict:
+               bookkeeping: str = "substep", solver: str = "lu") -> dict:
     from jaxgait.evaluate import build_simulator
 
     from benchmark_rollout import substep_overrides
 
     sim = build_simulator(cfg, t_final=t_final,
-                          sim_overrides={**substep_overrides(substeps), "bookkeeping": bookkeeping})
+                          sim_overrides={**substep_overrides(substeps), "bookkeeping": bookkeeping,
+                                         "solver": solver})
     rng = np.random.default_rng(seed)
     pop = jnp.asarray(genome[None] * (1 + 0.01 * rng.standard_normal((P, genome.size))), jnp.float32)
     t0 = time.perf_counter()
@@ -57,20 +60,22 @@ def generation(cfg, genome, P: int, substeps: int, t_final: float, repeats: int,
         t0 = time.perf_counter()
         jax.block_until_ready(sim.cost(pop))
         best = min(best, time.perf_counter() - t0)
-    return {"population": P, "substeps": substeps, "bookkeeping": bookkeeping, "t_final": t_final, "dt": sim.sim_params.dt,
+    return {"population": P, "substeps": substeps, "bookkeeping": bookkeeping, "solver": solver,
+            "t_final": t_final, "dt": sim.sim_params.dt,
             "first_s": first, "generation_s": best, "steps_per_s": P * sim.n_steps / best,
             "cost_median": float(np.median(c)), "cost_max": float(np.max(c))}
 
 
-def _triple(text: str):
-    """"P:N[:B]" -> (P, N, B); exit 2 on a malformed one."""
+def _case(text: str):
+    """"P:N[:B[:S]]" -> (P, N, B, S); exit 2 on a malformed one."""
     parts = text.split(":")
     try:
-        if len(parts) not in (2, 3) or (len(parts) == 3 and parts[2] not in ("substep", "body")):
+        if not 2 <= len(parts) <= 4 or parts[2:3] not in ([], ["substep"], ["body"]) \
+                or parts[3:4] not in ([], ["lu"], ["gauss"]):
             raise ValueError
-        return int(parts[0]), int(parts[1]), parts[2] if len(parts) == 3 else "substep"
+        return int(parts[0]), int(parts[1]), *(parts[2:] + ["substep", "lu"][len(parts) - 2:])
     except ValueError:
-        print(f"gpu_multirate: --pairs wants P:N or P:N:substep|body, got {text!r}", file=sys.stderr)
+        print(f"gpu_multirate: --pairs wants P:N[:substep|body[:lu|gauss]], got {text!r}", file=sys.stderr)
         sys.exit(2)
 
 
@@ -79,7 +84,7 @@ def main(argv=None):
     ap.add_argument("--run", default=str(ROOT / "experiments/results/cpu_reflex_default"))
     ap.add_argument("--sizes", type=int, nargs="+", default=[1024, 4096])
     ap.add_argument("--substeps", type=int, nargs="+", default=[1, 4])
-    ap.add_argument("--pairs", nargs="*", help="P:N[:B] triples instead of sizes × substeps")
+    ap.add_argument("--pairs", nargs="*", help="P:N[:B[:S]] instead of sizes × substeps")
     ap.add_argument("--t-final", type=float, default=10.0)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--out", help="write the JSON here as well")
@@ -88,13 +93,13 @@ def main(argv=None):
     from jaxgait.evaluate import read_run
 
     _, genome, cfg = read_run("gpu_multirate", args.run)          # exit 2 on a bad run
-    pairs = ([_triple(p) for p in args.pairs] if args.pairs
-             else [(P, n, "substep") for P in args.sizes for n in args.substeps])
+    pairs = ([_case(p) for p in args.pairs] if args.pairs
+             else [(P, n, "substep", "lu") for P in args.sizes for n in args.substeps])
     out = {"device": str(jax.devices()[0]), "jax": jax.__version__, "run": args.run, "rows": [], "bare": {}}
-    for P, n, book in pairs:
+    for P, n, book, solver in pairs:
         if P not in out["bare"]:
             out["bare"][P] = bare_rate(P, cfg.dt)
-        row = generation(cfg, genome, P, n, args.t_final, args.repeats, bookkeeping=book)
+        row = generation(cfg, genome, P, n, args.t_final, args.repeats, bookkeeping=book, solver=solver)
         row["bare_mjx_steps_per_s"] = out["bare"][P]
         row["bare_generation_s"] = P * round(args.t_final / cfg.dt) / out["bare"][P]
         row["ratio_vs_bare"] = row["steps_per_s"] / out["bare"][P]

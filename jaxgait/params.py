@@ -618,6 +618,12 @@ class SimParams:
     #: 4096 the step is bound by kernel launches (docs/benchmarks.md), and this bookkeeping is
     #: ~78 of the step's 209 kernels. A numerical choice.
     bookkeeping: str = "substep"
+    #: The linear solve (M - dt D) q̈ = Q of the implicit step [not in paper]: "lu"
+    #: (``jnp.linalg.solve``, partial pivoting; the default, so saved runs re-simulate as they were
+    #: trained) or "gauss" (Gauss–Jordan unrolled over the 9 columns, no pivoting:
+    #: ``simulation.gauss_jordan``; the same solution to float round-off, in a few fused kernels
+    #: instead of LU's library calls, for the GPU). A numerical choice.
+    solver: str = "lu"
     #: Record every ``decimation`` steps when a trajectory is requested.
     decimation: int = 10
     #: Fall detection: trunk COM below this fraction of its initial height.
@@ -681,7 +687,8 @@ class SimParams:
         if self.dt > self.t_final:
             raise ValueError(f"dt ({self.dt}) must not exceed t_final ({self.t_final})")
         for name, allowed in (("integrator", ("implicit", "mjx_euler")), ("robust_reduce", ("max", "mean")),
-                              ("robust_design", ("golden", "axes")), ("bookkeeping", ("substep", "body"))):
+                              ("robust_design", ("golden", "axes")), ("bookkeeping", ("substep", "body")),
+                              ("solver", ("lu", "gauss"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"sim.{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
         if self.robust_push and not (self.robust_push_t0 >= 0 and self.robust_push_duration > 0):

@@ -234,9 +234,28 @@ def _implicit_solve(st: Statics, M, D, qfrc_smooth, qpos, qvel):
     """Linearly implicit Euler in the velocity-dependent forces (like MuJoCo's "implicitfast"
     for its own damping): (M - dt D) q̈ = qfrc_smooth, q̇ ← q̇ + dt q̈, q ← q + dt q̇ (hinge and
     slide joints only: exact)."""
-    qacc = jnp.linalg.solve(M - st.dt * D, qfrc_smooth)
+    A = M - st.dt * D
+    qacc = jnp.linalg.solve(A, qfrc_smooth) if st.sp.solver == "lu" else gauss_jordan(A, qfrc_smooth)
     qvel_new = qvel + st.dt * qacc
     return qpos + st.dt * qvel_new, qvel_new
+
+
+def gauss_jordan(A, b):
+    """x (n,) with A x = b for A (n, n): Gauss–Jordan elimination unrolled over the n columns,
+    without pivoting (``SimParams.solver = "gauss"``). Column k: row k ← row k / A_kk, then every
+    other row i ← row i − A_ik row k. Only elementwise work on an (n, n + 1) array, which XLA
+    fuses into a few kernels where ``jnp.linalg.solve``'s LU is several library calls (the GPU's
+    cost at batch 4096, docs/benchmarks.md). Without pivoting it needs nonzero pivots, which a
+    matrix with a positive definite symmetric part has (Golub & Van Loan, *Matrix Computations*,
+    §4.2): here the SPD mass matrix M plus dt times the contact's and joint limits' damping, whose
+    diagonal is dissipative; tests/test_integrator.py checks it against LU on the step's own
+    matrices."""
+    n = A.shape[-1]
+    T = jnp.concatenate([A, b[:, None]], axis=1)
+    for k in range(n):
+        row = T[k] / T[k, k]
+        T = (T - T[:, k:k + 1] * row[None, :]).at[k].set(row)
+    return T[:, n]
 
 
 def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, push=None, rigid=None,

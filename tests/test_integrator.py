@@ -20,6 +20,8 @@ mj_forward) differs from the implicit one by more than 1e4 times the tolerance.
 """
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -27,7 +29,7 @@ import numpy as np
 import pytest
 
 from jaxgait import body, contact
-from jaxgait.simulation import PAPER_S
+from jaxgait.simulation import PAPER_S, _implicit_solve, gauss_jordan
 
 from _util import initial, simulator, stepper, with_slack_tendons
 
@@ -168,3 +170,36 @@ def test_contact_damping_is_linearly_implicit(kit):
     np.testing.assert_allclose(qpos, q + DT * v1, rtol=0, atol=TOL)
     explicit = v + DT * np.linalg.solve(M, f)
     assert np.abs(explicit - v1).max() > 1e4 * TOL * np.abs(v1).max()
+    # SimParams.solver = "gauss" (Gauss-Jordan without pivoting) on this step's own matrix
+    # M - dt D (MuJoCo C's M, D by central differences): LU's solution to float64 round-off,
+    # and the step's solve dispatches to it
+    with jax.enable_x64(True):
+        A = jnp.asarray(M - DT * D)
+        x = np.asarray(gauss_jordan(A, jnp.asarray(f)))
+        np.testing.assert_allclose(x, np.linalg.solve(M - DT * D, f), rtol=1e-11, atol=0)
+        for solver in ("lu", "gauss"):
+            st_s = SimpleNamespace(dt=DT, sp=SimpleNamespace(solver=solver))
+            _, v_s = _implicit_solve(st_s, jnp.asarray(M), jnp.asarray(D), jnp.asarray(f),
+                                     jnp.asarray(q), jnp.asarray(v))
+            np.testing.assert_allclose(np.asarray(v_s), v1, rtol=0, atol=1e-12 * np.abs(v1).max())
+
+
+def test_gauss_jordan_solves_matrices_with_a_positive_definite_symmetric_part():
+    """gauss_jordan (no pivoting) against numpy's LU on 9 x 9 systems A = S + N, S SPD and N
+    skew plus a nonsymmetric rank-one part, up to a condition number of ~1e6 (float64): the
+    residual ||A x - b|| is at round-off, and a singular leading pivot gives a non-finite x (the
+    step's divergence check then freezes the individual) rather than a wrong finite one."""
+    rng = np.random.default_rng(0)
+    with jax.enable_x64(True):
+        for k in range(20):
+            Q, _ = np.linalg.qr(rng.standard_normal((9, 9)))
+            S = Q @ np.diag(np.logspace(0, k * 0.3, 9)) @ Q.T
+            W = rng.standard_normal((9, 9))
+            A = S + 0.5 * (W - W.T) + 0.1 * np.outer(rng.standard_normal(9), rng.standard_normal(9))
+            b = rng.standard_normal(9)
+            x = np.asarray(gauss_jordan(jnp.asarray(A), jnp.asarray(b)))
+            x_ref = np.linalg.solve(A, b)
+            assert np.linalg.norm(A @ x - b) <= 1e-12 * np.linalg.norm(A) * np.linalg.norm(x), k
+            np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-13 * np.linalg.cond(A) * np.abs(x_ref).max())
+        A = np.eye(9); A[0, 0] = 0.0                                  # zero first pivot
+        assert not np.all(np.isfinite(np.asarray(gauss_jordan(jnp.asarray(A), jnp.ones(9)))))
