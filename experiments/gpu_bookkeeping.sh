@@ -11,17 +11,7 @@
 set -u
 out=$1
 l1=${2:-240}; l2=${3:-300}
-mkdir -p "$out"
-log="$out/log.txt"
-{ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
-  python -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"
-} > "$out/gpu.txt" 2>&1
-step() {  # step NAME LIMIT CMD...
-  local name=$1 limit=$2; shift 2
-  local t0=$SECONDS
-  timeout "$limit" "$@" >> "$log" 2>&1
-  echo "== $name: rc=$? in $((SECONDS - t0)) s" >> "$log"
-}
+. "$(dirname "$0")/gpu_steps.sh"             # gpu.txt, $log, step()
 step multirate "$l1" python experiments/gpu_multirate.py \
   --pairs 4096:4:substep:lu 4096:4:body:lu 4096:4:body:gauss 4096:1:substep:gauss 4096:8:body:gauss \
   16384:4:body:gauss \

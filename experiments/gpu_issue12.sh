@@ -13,17 +13,7 @@
 set -u
 out=$1
 l1=${2:-60}; l2=${3:-200}; l3=${4:-220}; l4=${5:-110}
-mkdir -p "$out"
-log="$out/log.txt"
-{ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
-  python -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"
-} > "$out/gpu.txt" 2>&1
-step() {  # step NAME LIMIT CMD...
-  local name=$1 limit=$2; shift 2
-  local t0=$SECONDS
-  timeout "$limit" "$@" >> "$log" 2>&1
-  echo "== $name: rc=$? in $((SECONDS - t0)) s" >> "$log"
-}
+. "$(dirname "$0")/gpu_steps.sh"             # gpu.txt, $log, step()
 step bare "$l1" python experiments/gpu_bare_step.py 1024 4096 16384
 grep -h '^{' "$log" > "$out/bare.json" 2>/dev/null
 step multirate "$l2" python experiments/gpu_multirate.py --pairs 4096:1 4096:4 4096:8 1024:4 16384:4 \
