@@ -169,6 +169,20 @@ def test_evaluate_bad_dirs(capsys, tmp_path):
     run_bad(capsys, tmp_path, [str(d), "--seconds", "-2"], main=jeval.main)
 
 
+def test_read_run_exits_2_with_one_line_naming_the_tool(capsys, tmp_path):
+    """evaluate.read_run, the experiments scripts' way of reading a run: a missing directory
+    and a truncated result.json each give SystemExit(2) and one stderr line "PROG: error: ..."
+    that names the file."""
+    d = tmp_path / "run"
+    for make in (lambda: None, lambda: (d.mkdir(), (d / "result.json").write_text('{"best_s": [1'))):
+        make()
+        with pytest.raises(SystemExit) as e:
+            jeval.read_run("probe", d)
+        assert e.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("probe: error: ") and str(d) in err[0], err
+
+
 # ---------------------------------------------------------------------------------------------
 # Config precedence and presets (no simulator)
 # ---------------------------------------------------------------------------------------------
