@@ -320,8 +320,9 @@ def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, p
 
 def _account(st: Statics, old: SimState, new: SimState, grf, h):
     """The bookkeeping after ``h`` seconds of simulation from ``old`` to ``new``: the trunk COM
-    height's extremes and the barrier ∫ B(y) dt (rectangle rule over h; the cost's barrier term, [KJ] §2.4), then
-    :func:`_safety` (fall, divergence, freeze). Returns (state, grf (4, 2), zero if frozen)."""
+    height's extremes and the barrier ∫ B(y) dt (the cost's barrier term, [KJ] §2.4; rectangle
+    rule over h), then :func:`_safety` (fall, divergence, freeze). Returns (state, grf (4, 2),
+    zero if frozen)."""
     com = body.trunk_com(st.geom, new.qpos, st.hip_height)
     new = dataclasses.replace(
         new, y_min=jnp.minimum(old.y_min, com[1]), y_max=jnp.maximum(old.y_max, com[1]),
