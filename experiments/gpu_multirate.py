@@ -45,11 +45,7 @@ def generation(cfg, genome, P: int, substeps: int, t_final: float, repeats: int,
                bookkeeping: str = "substep", solver: str = "lu") -> dict:
     from jaxgait.evaluate import build_simulator
 
-    from benchmark_rollout import substep_overrides
-
-    sim = build_simulator(cfg, t_final=t_final,
-                          sim_overrides={**substep_overrides(substeps), "bookkeeping": bookkeeping,
-                                         "solver": solver})
+    sim = build_simulator(cfg, t_final=t_final, sim_overrides=overrides(substeps, bookkeeping, solver))
     rng = np.random.default_rng(seed)
     pop = jnp.asarray(genome[None] * (1 + 0.01 * rng.standard_normal((P, genome.size))), jnp.float32)
     t0 = time.perf_counter()
@@ -66,16 +62,23 @@ def generation(cfg, genome, P: int, substeps: int, t_final: float, repeats: int,
             "cost_median": float(np.median(c)), "cost_max": float(np.max(c))}
 
 
+def overrides(substeps: int, bookkeeping: str, solver: str) -> dict:
+    """The SimParams fields of one timed case."""
+    from benchmark_rollout import substep_overrides
+    return {**substep_overrides(substeps), "bookkeeping": bookkeeping, "solver": solver}
+
+
 def _case(text: str):
-    """"P:N[:B[:S]]" -> (P, N, B, S); exit 2 on a malformed one."""
+    """"P:N[:B[:S]]" -> (P, N, B, S), B and S by default "substep" and "lu" (their values are
+    checked by SimParams.check in :func:`main`); exit 2 on a malformed one."""
     parts = text.split(":")
     try:
-        if not 2 <= len(parts) <= 4 or parts[2:3] not in ([], ["substep"], ["body"]) \
-                or parts[3:4] not in ([], ["lu"], ["gauss"]):
+        if not 2 <= len(parts) <= 4:
             raise ValueError
-        return int(parts[0]), int(parts[1]), *(parts[2:] + ["substep", "lu"][len(parts) - 2:])
+        book, solver = (parts[2:] + ["substep", "lu"][len(parts) - 2:])
+        return int(parts[0]), int(parts[1]), book, solver
     except ValueError:
-        print(f"gpu_multirate: --pairs wants P:N[:substep|body[:lu|gauss]], got {text!r}", file=sys.stderr)
+        print(f"gpu_multirate: --pairs wants P:N[:B[:S]], got {text!r}", file=sys.stderr)
         sys.exit(2)
 
 
@@ -91,10 +94,17 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     from jaxgait.evaluate import read_run
+    from jaxgait.io import atomic_write_json
 
     _, genome, cfg = read_run("gpu_multirate", args.run)          # exit 2 on a bad run
     pairs = ([_case(p) for p in args.pairs] if args.pairs
              else [(P, n, "substep", "lu") for P in args.sizes for n in args.substeps])
+    for P, n, book, solver in pairs:             # every case checked before any is timed
+        try:
+            cfg.sim_params(args.t_final, **overrides(n, book, solver)).check()
+        except (TypeError, ValueError) as e:
+            print(f"gpu_multirate: --pairs {P}:{n}:{book}:{solver}: {e}", file=sys.stderr)
+            sys.exit(2)
     out = {"device": str(jax.devices()[0]), "jax": jax.__version__, "run": args.run, "rows": [], "bare": {}}
     for P, n, book, solver in pairs:
         if P not in out["bare"]:
@@ -106,7 +116,7 @@ def main(argv=None):
         out["rows"].append(row)
         print(json.dumps(row), flush=True)
         if args.out:
-            Path(args.out).write_text(json.dumps(out, indent=1))
+            atomic_write_json(args.out, out)
 
 
 if __name__ == "__main__":
