@@ -20,24 +20,27 @@ SCRIPT = textwrap.dedent(r"""
     import json, sys
     import jax, jax.numpy as jnp, numpy as np
     from jaxgait import ga
+    from jaxgait.config import build_config
+    from jaxgait.evaluate import build_simulator
     from jaxgait.sharding import shard_evaluate, padded_size
-    from jaxgait.simulation import Simulator
-    from jaxgait.params import SimParams
     assert len(jax.devices()) == 4, jax.devices()
-    sim = Simulator(sim_params=SimParams(t_final=0.05))
-    cost = sim.cost_fn()
-    fns = {n: shard_evaluate(cost, n) for n in (1, 4)}
+    # the paper's controller (9 genes s), whose rollout compiles fastest of the presets
+    sim = build_simulator(build_config(preset="quick"), None, t_final=0.05)
+    costs = {"rollout": sim.cost_fn(), "sphere": lambda x: jnp.sum((x - 2.0) ** 2, axis=1)}
     out = {}
-    for P in map(int, sys.argv[1:]):
+    for label in sys.argv[1:]:
+        name, P = label.split(":")
+        P = int(P)
         params = ga.GAParams(population=P, lo=0.5, hi=8.0, elite=1)
-        out[P] = {"padded": padded_size(P, 4)}
-        for n, fn in fns.items():
+        out[label] = {"padded": padded_size(P, 4)}
+        for n in (1, 4):
+            fn = shard_evaluate(costs[name], n)
             st = ga.init(jax.random.PRNGKey(3), params)
             for _ in range(2):
                 st = ga.generation_step(st, fn, params)
-            out[P][n] = {"fitness": np.asarray(st.fitness).tolist(),
-                         "best_x": np.asarray(st.best_x).tolist(),
-                         "pop": np.asarray(st.population).tolist()}
+            out[label][n] = {"fitness": np.asarray(st.fitness).tolist(),
+                             "best_x": np.asarray(st.best_x).tolist(),
+                             "pop": np.asarray(st.population).tolist()}
     print(json.dumps(out))
 """)
 
@@ -51,37 +54,41 @@ def _run(code, *args, devices=4, timeout=600):
     return r.stdout
 
 
-#: Relative tolerance on the float32 costs: 8 ulps (2⁻²³ each). Measured: 6.7e-8 (< 1 ulp) for
-#: both population sizes.
+#: Relative tolerance on the float32 costs: 8 ulps (2⁻²³ each). Measured (2026-12-17, the paper
+#: controller's rollout): 6.7e-8 (< 1 ulp) for populations 6 and 8, as before with the reflex
+#: rollout.
 COST_RTOL = 8 * 2.0 ** -23
 
 
 def test_sharded_generation_matches_unsharded():
-    """Two GA generations with the real (short) rollout cost, 4 devices against 1, for a
-    population of 8 and one of 6, in one subprocess (one start and one simulator build for
-    both).
+    """Two GA generations, 4 devices against 1, in one subprocess: with the real (short) rollout
+    cost of the paper's controller for a population of 6, which does not divide by 4 (padded
+    to 8, the padding dropped), and with a sphere cost for populations 8 (an even split) and 6.
 
-    The costs are not bitwise equal: XLA vectorises a per-device batch of 2 differently from
-    one of 8, which moves a float32 cost by about an ulp; they agree to COST_RTOL. The GA uses
-    the costs only through their order (tournaments, elites), so the populations and the best
-    genome after two generations are bitwise equal. population 6 does not divide by 4: it is
-    padded to 8 and the padding is dropped.
+    The rollout's costs are not bitwise equal: XLA vectorises a per-device batch of 2
+    differently from one of 6, which moves a float32 cost by about an ulp; they agree to
+    COST_RTOL. The GA uses the costs only through their order (tournaments, elites), so the
+    populations and the best genome after two generations are bitwise equal.
     """
-    out = json.loads(_run(SCRIPT, 8, 6).strip().splitlines()[-1])
-    assert set(out) == {"8", "6"}
-    for population, res in out.items():
+    labels = ("rollout:6", "sphere:8", "sphere:6")
+    out = json.loads(_run(SCRIPT, *labels).strip().splitlines()[-1])
+    assert set(out) == set(labels)
+    for label, res in out.items():
         one, four = res["1"], res["4"]
-        assert len(four["fitness"]) == int(population)
+        population = int(label.split(":")[1])
+        assert len(four["fitness"]) == len(one["fitness"]) == population
         assert res["padded"] == 8
         np.testing.assert_allclose(np.asarray(four["fitness"]), np.asarray(one["fitness"]),
-                                   rtol=COST_RTOL, err_msg=population)
+                                   rtol=COST_RTOL, err_msg=label)
         np.testing.assert_array_equal(np.asarray(four["best_x"]), np.asarray(one["best_x"]))
         np.testing.assert_array_equal(np.asarray(four["pop"]), np.asarray(one["pop"]))
+    assert np.ptp(out["rollout:6"]["1"]["fitness"]) > 0          # the individuals' costs differ
 
 
 def test_checkpoint_from_4_devices_resumes_on_1(tmp_path):
     """A run checkpointed on 4 devices, resumed on 1, equals an uninterrupted 1-device run."""
-    common = ["--population", "6", "--t-final", "0.05", "--seed", "5", "--no-progress"]
+    common = ["--preset", "quick", "--population", "6", "--t-final", "0.05", "--seed", "5",
+              "--no-progress"]
     a, b = tmp_path / "a", tmp_path / "b"
     train = "import sys; from jaxgait.train import main; sys.exit(main(sys.argv[1:]))"
     _run(train, *common, "--generations", "1", "--out", a, "--devices", "4")

@@ -289,7 +289,7 @@ def test_gradient_matches_central_differences_float64():
     smooth cost, experiments/fd_gradient.py). The plain scan: the checkpointed rollout
     (SimParams.remat_chunk) is the same steps in segments, held to the plain scan's value and
     gradient by test_checkpointed_scan_is_the_plain_scan_with_its_gradient, and its gradient
-    runs through 1 s in test_gradient_runs_through_one_second (compiling this float64 gradient
+    runs through 1 s in tests/test_train_cli.py's refinement (compiling this float64 gradient
     checkpointed takes 2.4x as long, 68 s against 28 s on 2 cores)."""
     with jax.enable_x64(True):
         sim = simulator(0.1, 2.5e-4, float64=True)
@@ -327,20 +327,6 @@ def test_checkpointed_scan_is_the_plain_scan_with_its_gradient():
         g_seg = jax.grad(lambda x: seg(x).sum())(x0)
         g_plain = jax.grad(lambda x: plain(x).sum())(x0)
         np.testing.assert_allclose(g_seg, g_plain, rtol=1e-10, atol=1e-14)
-
-
-def test_gradient_runs_through_one_second():
-    """jax.grad of the cost w.r.t. s through a 1 s rollout (4000 steps at the default dt),
-    float32, checkpointed as a long horizon would be (SimParams.remat_chunk = 400: 10 segments
-    under jax.checkpoint): finite and not zero."""
-    sim = S.Simulator(sim_params=SimParams(t_final=1.0, remat_chunk=400))
-    assert sim.n_steps == 4000
-    f = sim.cost_fn()
-    vg = jax.jit(jax.value_and_grad(lambda s: f(s).sum()))
-    c, g = vg(jnp.asarray(PAPER_S[None]))
-    g = np.asarray(g)
-    assert np.isfinite(float(c))
-    assert np.all(np.isfinite(g)) and np.abs(g).max() > 0
 
 
 # --------------------------------------------------------------------------------------------

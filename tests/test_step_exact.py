@@ -131,7 +131,9 @@ PRESETS = ("default", "quick", "walk")
 @pytest.fixture(scope="module", params=PRESETS)
 def kit(request):
     """(preset, results): the new and the old step at 16 random states, and the new step's
-    implicit terms and MJX terms next to the old ones, all from one compiled function."""
+    implicit terms and MJX terms next to the old ones, all from one compiled function; for the
+    default preset also the step with the closed-form contact Jacobian (not the default, so
+    compiled once only: the Jacobian itself is held to jacfwd above for any posture)."""
     cfg = build_config(preset=request.param)
     sim = build_simulator(cfg, None, t_final=0.5)
     st, mx, d0, tables = sim.statics, sim.mx, sim.data0, sim.tables
@@ -143,15 +145,17 @@ def kit(request):
         grf, w, K = S._contact_law(st, pos, vel, state.anchor)
         q, r, D = S._implicit_terms(st, params, tables, state, pos, J, ins["f_se"], ins["load"], grf, K)
         M, f = S._mjx_dynamics(mx, d0, state.qpos, state.qvel, ins["qfrc"])
-        saved = S.JACOBIAN_BY_JACFWD
-        try:                                # the closed-form contact Jacobian in the step
-            S.JACOBIAN_BY_JACFWD = False
-            closed = S.step(st, mx, d0, params, tables, state)
-        finally:
-            S.JACOBIAN_BY_JACFWD = saved
-        return dict(new=S.step(st, mx, d0, params, tables, state), closed=closed,
-                    old=REF.step_old(st, mx, d0, params, tables, state),
-                    ins=ins, terms=(q, r, D, M, f))
+        out = dict(new=S.step(st, mx, d0, params, tables, state),
+                   old=REF.step_old(st, mx, d0, params, tables, state),
+                   ins=ins, terms=(q, r, D, M, f))
+        if request.param == "default":
+            saved = S.JACOBIAN_BY_JACFWD
+            try:                            # the closed-form contact Jacobian in the step
+                S.JACOBIAN_BY_JACFWD = False
+                out["closed"] = S.step(st, mx, d0, params, tables, state)
+            finally:
+                S.JACOBIAN_BY_JACFWD = saved
+        return out
 
     return request.param, jax.jit(jax.vmap(both))(states)
 
@@ -183,12 +187,18 @@ def _scale(x):
     return max(float(np.abs(x).max()), 1e-6)
 
 
-@pytest.mark.parametrize("variant", ["new", "closed"])
-def test_step_equals_the_step_before_issue_12(kit, variant):
-    """``new``: the step as it runs (jacfwd contact Jacobian); ``closed``: with
-    simulation.JACOBIAN_BY_JACFWD = False (the closed-form Jacobian)."""
+def test_step_equals_the_step_before_issue_12(kit):
+    """``new``: the step as it runs (jacfwd contact Jacobian), every preset; ``closed``: with
+    simulation.JACOBIAN_BY_JACFWD = False (the closed-form Jacobian), the default preset."""
     name, res = kit
-    (a, grf_a), (b, grf_b) = res[variant], res["old"]
+    variants = ("new", "closed") if name == "default" else ("new",)
+    assert ("closed" in res) == (name == "default")
+    for variant in variants:
+        _check_step_against_old(f"{name}, {variant}", res[variant], res["old"])
+
+
+def _check_step_against_old(name, new, old):
+    (a, grf_a), (b, grf_b) = new, old
     assert int(np.sum(np.asarray(grf_b)[..., 1] > 0)) > 8            # many points in contact
     assert bool(np.all(np.asarray(b.alive)))
     # float32 round-off of one step: the Jacobians agree to ~1e-7 relative, the solve of

@@ -428,10 +428,11 @@ def test_rerun_refused_then_overwrite_with_config_and_refine(tiny_run, tmp_path,
       new checkpoint), and afterwards every old file is gone or rewritten, no temporary file;
     * the file's values reach the run: result.json's config and the new checkpoint have them,
       the GA history is the new run's (1 generation, not 2) and its best genome another;
-    * ``refine_steps`` refines the GA best through the differentiable rollout: a small Adam
-      step from a GA best of one generation goes downhill, so the refined s is kept, its cost
-      below the GA's; the recorded rollout of the kept s (a separately compiled program)
-      gives the same cost."""
+    * ``refine_steps`` refines the GA best through the differentiable rollout over 1 s (4000
+      steps, float32, checkpointed in segments of ``remat_chunk = 400``, as a long horizon
+      runs): a small Adam step from a GA best of one generation goes downhill, so the refined s
+      is kept, its cost below the GA's; the recorded rollout of the kept s (a separately
+      compiled program) gives the same cost."""
     import shutil
 
     out = tmp_path / "run"
@@ -443,7 +444,8 @@ def test_rerun_refused_then_overwrite_with_config_and_refine(tiny_run, tmp_path,
     assert snapshot(out) == before
 
     cfg = tmp_path / "c.toml"
-    cfg.write_text('preset = "quick"\nseed = 11\nrefine_steps = 2\nrefine_lr = 0.01\n')
+    cfg.write_text('preset = "quick"\nseed = 11\nrefine_steps = 2\nrefine_lr = 0.01\n'
+                   '[sim]\nremat_chunk = 400\n')
     present = []
     real_save = jtrain.save_ga_checkpoint
 
@@ -452,7 +454,7 @@ def test_rerun_refused_then_overwrite_with_config_and_refine(tiny_run, tmp_path,
         real_save(out_dir, *a, **kw)
 
     monkeypatch.setattr(jtrain, "save_ga_checkpoint", spy)
-    argv = ["--config", str(cfg), "--population", "4", "--generations", "1", "--t-final", "0.3",
+    argv = ["--config", str(cfg), "--population", "4", "--generations", "1", "--t-final", "1.0",
             "--no-progress", "--out", str(out), "--overwrite"]
     assert jtrain.main(argv) == 0
     old_files = {k for k, (size, _) in before.items() if size >= 0}
