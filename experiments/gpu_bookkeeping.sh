@@ -7,14 +7,16 @@
 #   2. the paper-scale search with the default controller, 4096 x 10 s x 30 generations
 #      (experiments/configs/default_gpu_scale.toml, from experiments/results/cpu_reflex_default).
 # Usage: bash experiments/gpu_bookkeeping.sh OUT [LIMIT_1 LIMIT_2 (s)]
+#   PAIRS="P:N:BOOKKEEPING:SOLVER ..." in the environment replaces the cases of step 1.
 # OUT gets: gpu.txt, multirate.json, scale_result.json, scale_metrics.json, log.txt.
 set -u
 out=$1
 l1=${2:-240}; l2=${3:-300}
 . "$(dirname "$0")/gpu_steps.sh"             # gpu.txt, $log, step()
-step multirate "$l1" python experiments/gpu_multirate.py \
-  --pairs 4096:4:substep:lu 4096:4:body:lu 4096:4:body:gauss 4096:1:substep:gauss 4096:8:body:gauss \
-  16384:4:body:gauss \
+pairs=${PAIRS:-4096:4:substep:lu 4096:4:body:lu 4096:4:body:gauss 4096:1:substep:gauss \
+  4096:8:body:gauss 16384:4:body:gauss}
+# shellcheck disable=SC2086  # one word per case
+step multirate "$l1" python experiments/gpu_multirate.py --pairs $pairs \
   --t-final 10 --out "$out/multirate.json"
 step scale "$l2" python -m jaxgait.train --config experiments/configs/default_gpu_scale.toml \
   --init-from experiments/results/cpu_reflex_default --out /tmp/default_scale --no-progress
