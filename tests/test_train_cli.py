@@ -465,6 +465,7 @@ def test_rerun_refused_then_overwrite_with_config_and_refine(tiny_run, tmp_path,
 
     new = jio.read_json(out / "result.json")
     assert new["config"]["seed"] == 11 and new["config"]["refine_steps"] == 2
+    assert new["config"]["sim"]["remat_chunk"] == 400 and new["config"]["t_final"] == 1.0
     assert jio.load_checkpoint(out / "checkpoint.npz").meta["config"]["seed"] == 11
     assert new["config"]["generations"] == 1 and old["config"]["seed"] == 3
     assert len(new["cost_history"]["best"]) == 1 and len(old["cost_history"]["best"]) == 2
