@@ -428,11 +428,18 @@ def test_rerun_refused_then_overwrite_with_config_and_refine(tiny_run, tmp_path,
       new checkpoint), and afterwards every old file is gone or rewritten, no temporary file;
     * the file's values reach the run: result.json's config and the new checkpoint have them,
       the GA history is the new run's (1 generation, not 2) and its best genome another;
-    * ``refine_steps`` refines the GA best through the differentiable rollout over 1 s (4000
-      steps, float32, checkpointed in segments of ``remat_chunk = 400``, as a long horizon
-      runs): a small Adam step from a GA best of one generation goes downhill, so the refined s
-      is kept, its cost below the GA's; the recorded rollout of the kept s (a separately
-      compiled program) gives the same cost."""
+    * ``refine_steps`` refines the GA best through the differentiable rollout over the tiny
+      run's 0.3 s (1200 steps, float32, checkpointed in 3 segments of ``remat_chunk = 400``, as
+      a long horizon runs): a small Adam step from a GA best of one generation goes downhill, so
+      the refined s is kept, its cost below the GA's; the refinement's first cost and the
+      recorded rollout of the kept s (separately compiled programs) give the GA's costs.
+
+    The horizon ends before any individual falls. Over 1 s the paper's controller falls (at
+    ~0.6 s), and the costs of one genome from three programs (the GA's batch of 4 with early
+    exit, the refinement's plain checkpointed scan, the recorded rollout) then differed by
+    1.1e-3 relative on a 2-core AMD EPYC (1e-5 on the Xeon), the fall's timing amplifying
+    round-off, while 2 Adam steps moved the cost by 1e-4: neither agreement nor descent was a
+    fact there. Over 0.3 s the three agree to 2e-5 and the two steps lower the cost by 1 %."""
     import shutil
 
     out = tmp_path / "run"
@@ -454,7 +461,8 @@ def test_rerun_refused_then_overwrite_with_config_and_refine(tiny_run, tmp_path,
         real_save(out_dir, *a, **kw)
 
     monkeypatch.setattr(jtrain, "save_ga_checkpoint", spy)
-    argv = ["--config", str(cfg), "--population", "4", "--generations", "1", "--t-final", "1.0",
+    # the tiny run's population and horizon, so that its GA and rollout programs are cached
+    argv = ["--config", str(cfg), "--population", "4", "--generations", "1", "--t-final", "0.3",
             "--no-progress", "--out", str(out), "--overwrite"]
     assert jtrain.main(argv) == 0
     old_files = {k for k, (size, _) in before.items() if size >= 0}
@@ -465,7 +473,7 @@ def test_rerun_refused_then_overwrite_with_config_and_refine(tiny_run, tmp_path,
 
     new = jio.read_json(out / "result.json")
     assert new["config"]["seed"] == 11 and new["config"]["refine_steps"] == 2
-    assert new["config"]["sim"]["remat_chunk"] == 400 and new["config"]["t_final"] == 1.0
+    assert new["config"]["sim"]["remat_chunk"] == 400 and new["config"]["t_final"] == 0.3
     assert jio.load_checkpoint(out / "checkpoint.npz").meta["config"]["seed"] == 11
     assert new["config"]["generations"] == 1 and old["config"]["seed"] == 3
     assert len(new["cost_history"]["best"]) == 1 and len(old["cost_history"]["best"]) == 2
