@@ -11,6 +11,8 @@ set), ``[contact]`` (:class:`jaxgait.params.ContactParams` fields), ``[sim]``
 (:class:`jaxgait.params.SimParams` fields, ``dt``, ``t_final`` and ``robust_samples`` included)
 and ``[ga]`` (the search: optimizer, population, generations, seed, the GA's and CMA-ES's
 settings, lo/hi; the same keys are accepted at top level, but not both).
+A file may name another as its ``base`` (:func:`load_config_file`): the base is loaded first and
+the file's values are laid over it, tables merged key by key.
 There is one default: the :class:`TrainConfig` field defaults are the default run, and a
 preset states only how it differs from them. Unknown keys are an error naming
 the key. ``lo`` and ``hi`` (optional) are a number or a list of ``genome_dim`` numbers; by
@@ -334,8 +336,48 @@ _BOOL = {"init_paper_s", "init_default", "progress"}
 # --------------------------------------------------------------------------------------------
 
 def load_config_file(path) -> dict[str, Any]:
-    """Read a TOML (``.toml``) or JSON (``.json``) config file into a dict (keys not yet checked)."""
-    p = Path(path)
+    """Read a TOML (``.toml``) or JSON (``.json``) config file into a dict (keys not yet checked).
+
+    A file may start from another: ``base = "other.toml"`` (a path relative to the file that
+    names it) loads that file first, and this file's values are laid over it — tables (``[sim]``,
+    ``[cost]``, ``[controller.values]``, ...) merged key by key at every depth, any other value
+    (numbers, strings, lists) replaced. Bases chain; a cycle is an error naming the files.
+    """
+    return _load_with_bases(Path(path), ())
+
+
+def _load_with_bases(p: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
+    d = _read_config_file(p)
+    base = d.pop("base", None)
+    if base is None:
+        return d
+    if not isinstance(base, str) or not base:
+        raise ConfigError(f"config file {p}: 'base' must be the path of another config file, got {base!r}")
+    here = p.resolve()
+    seen = chain + (here,)
+    bp = (p.parent / base)
+    if bp.resolve() in seen:
+        names = " -> ".join(str(x) for x in (*seen, bp.resolve()))
+        raise ConfigError(f"config file {p}: its bases form a cycle ({names})")
+    try:
+        parent = _load_with_bases(bp, seen)
+    except ConfigError as e:
+        raise ConfigError(f"config file {p}: base {base!r}: {e}") from None
+    # [ga] and [sim]'s top-level fields lifted in each file first, so that a file's
+    # ``[sim] t_final`` replaces its base's top-level ``t_final`` (and the other way round)
+    src = f"config file {p}"
+    return merge_tables(_lift(parent, f"{src}: base {base!r}"), _lift(d, src))
+
+
+def merge_tables(below: dict, above: dict) -> dict:
+    """``above`` laid over ``below``: dicts merged key by key recursively, other values replaced."""
+    out = dict(below)
+    for k, v in above.items():
+        out[k] = merge_tables(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _read_config_file(p: Path) -> dict[str, Any]:
     suffix = p.suffix.lower()
     if suffix not in (".toml", ".json"):
         raise ConfigError(f"config file {p}: unknown format {suffix or '(no extension)'!r}, use .toml or .json")

@@ -223,6 +223,51 @@ def test_one_default_and_tables():
         jconfig.build_config(file_values={"ga": {"popsize": 9}})
 
 
+def test_config_base_chain(tmp_path):
+    """``base = FILE`` (relative to the naming file, not the working directory): the child's
+    values laid over its base's, tables merged key by key at every depth, a [sim] t_final
+    replacing the base's top-level one; the result is the config of the flattened file."""
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "a.toml").write_text(
+        'preset = "quick"\npopulation = 12\nt_final = 3.0\n[cost]\nalpha = 20.0\ny_up = 0.2\n'
+        '[controller.bounds]\ns = [0.5, 4.0]\n')
+    (tmp_path / "sub" / "b.toml").write_text(
+        'base = "a.toml"\ngenerations = 4\n[sim]\nt_final = 2.0\n[cost]\nalpha = 30.0\n')
+    (tmp_path / "c.toml").write_text('base = "sub/b.toml"\npopulation = 6\n[ga]\nseed = 5\n')
+    chained = jconfig.build_config(file_values=jconfig.load_config_file(tmp_path / "c.toml"))
+    flat = jconfig.build_config(file_values={
+        "preset": "quick", "population": 6, "generations": 4, "t_final": 2.0, "seed": 5,
+        "cost": {"alpha": 30.0, "y_up": 0.2}, "controller": {"bounds": {"s": [0.5, 4.0]}}})
+    assert chained == flat
+    assert (chained.population, chained.t_final, chained.hi[0]) == (6, 2.0, 4.0)
+    assert chained.cost_params().y_up == 0.2 and chained.cost_params().alpha == 30.0
+
+
+def test_config_base_errors(tmp_path):
+    (tmp_path / "x.toml").write_text('base = "y.toml"\n')
+    (tmp_path / "y.toml").write_text('base = "x.toml"\n')
+    with pytest.raises(jconfig.ConfigError, match="cycle"):
+        jconfig.load_config_file(tmp_path / "x.toml")
+    (tmp_path / "z.toml").write_text('base = "missing.toml"\npopulation = 3\n')
+    with pytest.raises(jconfig.ConfigError, match="missing.toml.*no such file"):
+        jconfig.load_config_file(tmp_path / "z.toml")
+    (tmp_path / "w.toml").write_text('base = 3\n')
+    with pytest.raises(jconfig.ConfigError, match="'base' must be the path"):
+        jconfig.load_config_file(tmp_path / "w.toml")
+
+
+def test_committed_stage_config_resolves_through_its_bases():
+    """Stage 3e's config names only what it changes; through its four bases it is the search
+    that docs/results.md §0.20 states (16 x 15, 12 s, mean over the 8 samples, speed floor)."""
+    f = Path(__file__).resolve().parent.parent / "experiments/configs/reflex_seed3_stride_vmin_axes_mean12.toml"
+    cfg = jconfig.build_config(file_values=jconfig.load_config_file(f))
+    sp, cp = cfg.sim_params(), cfg.cost_params()
+    assert (cfg.population, cfg.generations, cfg.t_final, cfg.cma_sigma) == (16, 15, 12.0, 0.02)
+    assert (sp.robust_samples, sp.robust_design, sp.robust_reduce, sp.substeps) == (8, "axes", "mean", 4)
+    assert (sp.robust_dv, sp.robust_dpitch, sp.robust_push) == (0.10, 0.05, 50.0)
+    assert (cp.lam_stride, cp.lam_speed, cp.v_min) == (200.0, 1000.0, 1.25)
+
+
 def test_saved_config_does_not_depend_on_presets():
     # A run saved under the label "default" with the paper's controller (9 genes) must load as
     # that run, not as today's default preset (the reflex controller, 27 genes).
