@@ -239,33 +239,44 @@ def _duration(seconds: float) -> str:
         f"{s // 60} min {s % 60:02d} s" if s >= 60 else f"{seconds:.1f} s"
 
 
-def timing_line(per_generation: float, compile_s: float, start: int, total: int) -> str:
+def timing_line(per_generation: float, compile_s: float, start: int, total: int,
+                horizon_fraction: float | None = None) -> str:
     """The one stderr line after the first generation of this session (which began at generation
     ``start`` of ``total``): measured seconds per generation, expected GA time on this machine.
 
-    The expectation is a lower bound when the search starts far from a walker: a generation's
-    rollouts stop once all its individuals have fallen (the early exit), so generations slow
-    down, up to the whole horizon each, as more individuals walk (the default run on a 2-core Xeon:
-    1.6 s for the first generation, a median of 5.6 s and up to 9.4 s later, 209 s in all where
-    the first generation's pace predicts 64 s)."""
+    A generation's rollouts stop once all its individuals have fallen (the early exit), so
+    generations slow down, up to the whole horizon each, as more individuals walk (the default
+    run on a 2-core Xeon: 1.6 s for the first generation, a median of 5.6 s and up to 9.4 s
+    later). ``horizon_fraction`` f (Simulator.cost_fn's ``report``: the first generation's longest
+    rollout over t_f) turns the expectation into a range: at this pace, and at the pace of
+    generations that run the whole horizon, t_gen / f (time taken ∝ steps run)."""
     n = total - start
-    return (f"{PROG}: {per_generation:.2f} s per generation on this machine (compilation "
+    line = (f"{PROG}: {per_generation:.2f} s per generation on this machine (compilation "
             f"{compile_s:.1f} s): expected GA time {_duration(compile_s + n * per_generation)} "
-            f"for {n} generation(s), about {_duration((n - 1) * per_generation)} left at this "
-            f"pace (generations slow down as more individuals walk the whole horizon)")
+            f"for {n} generation(s)")
+    if horizon_fraction is None or horizon_fraction >= 0.99:
+        return line + f", about {_duration((n - 1) * per_generation)} left"
+    full = per_generation / max(horizon_fraction, 1e-3)
+    return (line + f" at this pace, up to {_duration(compile_s + per_generation + (n - 1) * full)} "
+            f"if the later ones run the whole horizon (this one stopped at "
+            f"{100 * horizon_fraction:.0f} % of it, when all its individuals had fallen)")
 
 
 def run_ga(sim, cfg: TrainConfig, params, state, hist: dict, out: Path, n_devices: int, *,
            writer: bool = True):
     """Generations until cfg.generations, a checkpoint after each (by the writer process);
     returns (state, hist, timing)."""
+    import jax
+
     from .sharding import shard_evaluate
 
     opt = optimizers.get(cfg.optimizer)
     # one batched call over the whole population, its axis split over n_devices devices; the
     # rollouts stop early once every individual has fallen (Simulator.cost_fn(early_exit=True))
-    evaluate_fn = shard_evaluate(sim.cost_fn(early_exit=True), n_devices)
-    timing = {"seconds": [], "compile_s": None}
+    horizon = []                       # each generation's longest rollout / t_f (host callback)
+    evaluate_fn = shard_evaluate(sim.cost_fn(early_exit=True, report=lambda f: horizon.append(float(f))),
+                                 n_devices)
+    timing = {"seconds": [], "compile_s": None, "horizon_fractions": []}
     if int(state.generation) >= cfg.generations:
         return state, hist, timing
     step, timing["compile_s"] = compiled_generation(state, evaluate_fn, params, cfg.optimizer)
@@ -282,8 +293,12 @@ def run_ga(sim, cfg: TrainConfig, params, state, hist: dict, out: Path, n_device
             if writer:
                 save_ga_checkpoint(out, state, hist, cfg, n_devices)
             timing["seconds"].append(dt)
+            jax.effects_barrier()              # the generation's host callbacks have run
+            frac = max(horizon) if horizon else None   # one call per device (sharded)
+            horizon.clear()
+            timing["horizon_fractions"].append(frac)
             if len(timing["seconds"]) == 1:
-                bar.write(timing_line(dt, timing["compile_s"], start, cfg.generations),
+                bar.write(timing_line(dt, timing["compile_s"], start, cfg.generations, frac),
                           file=sys.stderr)
             bar.update(1)
             bar.set_postfix(ordered_dict={"best": f"{row['best']:.4g}",
@@ -449,6 +464,8 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
             "ga_seconds_this_session": ga_seconds,
             "compile_seconds": timing["compile_s"],
             "generation_seconds": secs,
+            # each generation's longest rollout / t_f: < 1 where the early exit cut it short
+            "horizon_fractions": timing.get("horizon_fractions", []),
             "evaluations_per_s": (cfg.population * len(secs) / sum(secs)
                                   if secs and sum(secs) > 0 else None),
         },

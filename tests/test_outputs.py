@@ -523,6 +523,17 @@ def test_train_prints_one_timing_line(tiny):
     assert per_gen == pytest.approx(res["timing"]["generation_seconds"][0], abs=0.006)
     compile_s = float(lines[0].split("compilation ")[1].split(" s")[0])
     assert compile_s == pytest.approx(res["timing"]["compile_seconds"], abs=0.06)
+    # one share of the horizon per generation, each the longest rollout / t_f, in (0, 1]
+    fr = res["timing"]["horizon_fractions"]
+    assert len(fr) == len(res["timing"]["generation_seconds"]) and all(0 < x <= 1 for x in fr)
+
+
+def test_timing_line_gives_a_range_when_the_early_exit_cut_the_generation():
+    full = jtrain.timing_line(2.0, 10.0, 0, 11)
+    assert "32.0 s" in full and "about 20.0 s left" in full and "up to" not in full
+    cut = jtrain.timing_line(2.0, 10.0, 0, 11, horizon_fraction=0.25)
+    # at this pace 10 + 11 x 2 = 32 s; at the whole horizon 10 + 2 + 10 x 8 = 92 s
+    assert "32.0 s" in cut and "up to 1 min 32 s" in cut and "25 %" in cut
 
 
 def test_trajectory_sto_is_the_simulated_qpos(resim, tmp_path):

@@ -149,6 +149,22 @@ def test_nan_individual_does_not_contaminate_the_batch(sim, runs):
     assert np.all(np.isfinite(np.asarray(runs["bad"].trajectory["qpos"])[3]))
 
 
+def test_cost_reports_the_share_of_the_horizon_the_batch_ran(sim, runs):
+    """Simulator.cost_fn(report=f) calls f with max fall_time / t_f of the batch (train's time
+    estimate) and leaves the costs as they are: a batch that diverges at its first step ran
+    dt / t_f of the horizon, one with a survivor the whole of it."""
+    seen = []
+    f = jax.jit(sim.cost_fn(early_exit=True, report=lambda x: seen.append(float(x))))
+    c_dead = f(jnp.asarray(np.stack([S_NAN] * 4)))
+    c_bad = f(jnp.asarray(runs["bad_s"]))
+    jax.effects_barrier()
+    assert seen[0] == pytest.approx(sim.statics.dt / sim.t_final, rel=1e-4)
+    assert seen[1] == pytest.approx(1.0, rel=1e-6)
+    assert np.all(np.asarray(c_dead) == WORST_COST)
+    np.testing.assert_allclose(np.asarray(c_bad), np.asarray(sim.cost(jnp.asarray(runs["bad_s"]))),
+                               rtol=1e-6)
+
+
 # --------------------------------------------------------------------------------------------
 # (g) the rollout is the scan of single steps; no state between calls
 # --------------------------------------------------------------------------------------------
