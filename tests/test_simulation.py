@@ -156,8 +156,10 @@ def test_cost_reports_the_share_of_the_horizon_the_batch_ran(sim, runs):
     seen = []
     f = jax.jit(sim.cost_fn(early_exit=True, report=lambda x: seen.append(float(x))))
     c_dead = f(jnp.asarray(np.stack([S_NAN] * 4)))
+    jax.effects_barrier()                     # its callback has run before the next call's
     c_bad = f(jnp.asarray(runs["bad_s"]))
     jax.effects_barrier()
+    assert len(seen) == 2
     assert seen[0] == pytest.approx(sim.statics.dt / sim.t_final, rel=1e-4)
     assert seen[1] == pytest.approx(1.0, rel=1e-6)
     assert np.all(np.asarray(c_dead) == WORST_COST)
