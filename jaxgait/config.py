@@ -355,7 +355,7 @@ def _load_with_bases(p: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
         raise ConfigError(f"config file {p}: 'base' must be the path of another config file, got {base!r}")
     here = p.resolve()
     seen = chain + (here,)
-    bp = (p.parent / base)
+    bp = p.parent / base
     if bp.resolve() in seen:
         names = " -> ".join(str(x) for x in (*seen, bp.resolve()))
         raise ConfigError(f"config file {p}: its bases form a cycle ({names})")

@@ -465,7 +465,7 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
             "compile_seconds": timing["compile_s"],
             "generation_seconds": secs,
             # each generation's longest rollout / t_f: < 1 where the early exit cut it short
-            "horizon_fractions": timing.get("horizon_fractions", []),
+            "horizon_fractions": timing["horizon_fractions"],
             "evaluations_per_s": (cfg.population * len(secs) / sum(secs)
                                   if secs and sum(secs) > 0 else None),
         },
