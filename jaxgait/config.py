@@ -258,6 +258,12 @@ PAPER_CONTROLLER = {"parts": ["feedforward", "trunk"], "genes": ["s"], "bounds":
 #: What every preset of the paper's GA sets where it differs from the default run: the GA from a
 #: uniform population, the paper's cost (no SCONE-like terms).
 GA_BASE = {"optimizer": "ga", "init_default": False, "cma_sigma": 0.1, "cost": {}}
+#: What the GPU presets set in ``[sim]``: the 9 × 9 solve by unrolled Gauss–Jordan elimination
+#: (SimParams.solver = "gauss"), 1.46 × the LU step on an H100 at batch 4096 (docs/benchmarks.md,
+#: "Multi-rate stepping"); the same solution to float round-off. The CPU presets keep LU: the
+#: default search is chaotic in the last bits, and the switch alone once lost its walker
+#: (docs/benchmarks.md, same section). Saved runs keep the solver they were trained with.
+GPU_SIM = {"solver": "gauss"}
 
 PRESETS: dict[str, dict[str, Any]] = {
     # The paper-faithful controller on a 2-core CPU: 64 x 5 s x 20 generations.
@@ -265,7 +271,7 @@ PRESETS: dict[str, dict[str, Any]] = {
               "controller": PAPER_CONTROLLER},
     # The full run of [KJ] §3 on one GPU: population 4096, 30 generations, t_f = 10 s.
     "paper": {**GA_BASE, "population": 4096, "generations": 30, "t_final": 10.0, "elite": 16,
-              "tournament": 4, "controller": PAPER_CONTROLLER},
+              "tournament": 4, "controller": PAPER_CONTROLLER, "sim": dict(GPU_SIM)},
 }
 
 #: The reserve-actuator fallback (docs/results.md §2): the paper's muscles and controller plus
@@ -283,7 +289,7 @@ WALK = {
 }
 PRESETS["walk"] = {"population": 64, "generations": 12, "t_final": 4.0, **WALK}
 PRESETS["walk-gpu"] = {"population": 1024, "generations": 30, "t_final": 10.0, "elite": 16,
-                       "tournament": 4, **WALK}
+                       "tournament": 4, **WALK, "sim": dict(GPU_SIM)}
 PRESETS["walk-track"] = {
     **PRESETS["walk"],
     "controller": {**WALK["controller"], "parts": ["feedforward", "trunk", "tracking", "reserve"],
@@ -305,7 +311,7 @@ REFLEX_ROBUST_COST = {**REFLEX_COST, "v_min": 1.25, "lam_grf": 50.0, "exp_clip":
 # initial-state genes. Meant to start from a walker: --init-from experiments/results/cpu_reflex_default.
 PRESETS["reflex-gpu"] = {**PRESETS["reflex"], "population": 128, "generations": 300,
                          "t_final": 8.0, "robust_samples": 5,
-                         "sim": {"robust_dv": 0.10, "robust_dpitch": 0.05},
+                         "sim": {"robust_dv": 0.10, "robust_dpitch": 0.05, **GPU_SIM},
                          "controller": {"parts": ["reflex", "initial"], "genes": "ALL"},
                          "cost": REFLEX_ROBUST_COST}
 PRESETS["hybrid"] = {**PRESETS["reflex"],

@@ -321,6 +321,20 @@ def test_presets_valid_and_paper_numbers():
         assert all(lo <= s <= hi for lo, s, hi in zip(q.lo, jconfig.PAPER_S, q.hi))
 
 
+def test_gpu_presets_solve_by_gauss_jordan_and_saved_runs_keep_their_solver():
+    """The GPU presets' step solves (M - dt D) q̈ = Q by Gauss–Jordan, the CPU default by LU, and
+    a run saved before the presets named a solver (its ``sim`` table without one) re-simulates
+    with LU, the solver it was trained with, whatever the presets say now."""
+    for name in ("paper", "reflex-gpu", "walk-gpu"):
+        assert jconfig.build_config(preset=name).sim_params().solver == "gauss", name
+    for name in ("default", "quick", "walk", "hybrid"):
+        assert jconfig.build_config(preset=name).sim_params().solver == "lu", name
+    saved = jconfig.build_config(preset="reflex-gpu").to_dict()
+    del saved["sim"]["solver"]
+    back = jconfig.TrainConfig.from_dict(saved)
+    assert back.sim_params().solver == "lu" and back.sim["robust_dpitch"] == 0.05
+
+
 # ---------------------------------------------------------------------------------------------
 # OpenSim storage
 # ---------------------------------------------------------------------------------------------
