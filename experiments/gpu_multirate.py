@@ -12,11 +12,13 @@ compile-and-first-run time, the best of ``--repeats`` timed generations and the 
 
     python experiments/gpu_multirate.py --sizes 1024 4096 16384 --substeps 1 4 [--t-final 10] [--out FILE]
 
-``--pairs P:N[:B[:S]] ...`` times only the listed (population, substeps[, bookkeeping[,
-solver]]); B = ``body`` runs the bookkeeping once per body step (``SimParams.bookkeeping``),
-``substep`` (default) after every step of dt; S = ``gauss`` solves (M - dt D) q̈ = Q by the
-unrolled Gauss–Jordan elimination, ``lu`` (default) by ``jnp.linalg.solve``
-(``SimParams.solver``).
+``--pairs P:N[:B[:S[:U]]] ...`` times only the listed (population, substeps[, bookkeeping[,
+solver[, loops]]]); B = ``body`` runs the bookkeeping once per body step
+(``SimParams.bookkeeping``), ``substep`` (default) after every step of dt; S = ``gauss`` solves
+(M - dt D) q̈ = Q by the unrolled Gauss–Jordan elimination, ``lu`` (default) by
+``jnp.linalg.solve`` (``SimParams.solver``); U = ``SimParams.unroll``: ``none`` (default), ``ce``
+(the CE bisection unrolled) or ``all`` (also the sub-step scan), optionally followed by ``+K``:
+``SimParams.unroll_body`` = K body steps per iteration of the rollout's loop (``all+2``).
 """
 from __future__ import annotations
 
@@ -42,10 +44,10 @@ def bare_rate(batch: int, dt: float, steps: int = 2000) -> float:
 
 
 def generation(cfg, genome, P: int, substeps: int, t_final: float, repeats: int, seed: int = 0,
-               bookkeeping: str = "substep", solver: str = "lu") -> dict:
+               bookkeeping: str = "substep", solver: str = "lu", loops: str = "none") -> dict:
     from jaxgait.evaluate import build_simulator
 
-    sim = build_simulator(cfg, t_final=t_final, sim_overrides=overrides(substeps, bookkeeping, solver))
+    sim = build_simulator(cfg, t_final=t_final, sim_overrides=overrides(substeps, bookkeeping, solver, loops))
     rng = np.random.default_rng(seed)
     pop = jnp.asarray(genome[None] * (1 + 0.01 * rng.standard_normal((P, genome.size))), jnp.float32)
     t0 = time.perf_counter()
@@ -56,29 +58,30 @@ def generation(cfg, genome, P: int, substeps: int, t_final: float, repeats: int,
         t0 = time.perf_counter()
         jax.block_until_ready(sim.cost(pop))
         best = min(best, time.perf_counter() - t0)
-    return {"population": P, "substeps": substeps, "bookkeeping": bookkeeping, "solver": solver,
+    return {"population": P, "substeps": substeps, "bookkeeping": bookkeeping, "solver": solver, "loops": loops,
             "t_final": t_final, "dt": sim.sim_params.dt,
             "first_s": first, "generation_s": best, "steps_per_s": P * sim.n_steps / best,
             "cost_median": float(np.median(c)), "cost_max": float(np.max(c))}
 
 
-def overrides(substeps: int, bookkeeping: str, solver: str) -> dict:
+def overrides(substeps: int, bookkeeping: str, solver: str, loops: str = "none") -> dict:
     """The SimParams fields of one timed case."""
     from benchmark_rollout import substep_overrides
-    return {**substep_overrides(substeps), "bookkeeping": bookkeeping, "solver": solver}
+    return {**substep_overrides(substeps), "bookkeeping": bookkeeping, "solver": solver,
+            "unroll": loops.split("+")[0], "unroll_body": int(loops.split("+")[1]) if "+" in loops else 1}
 
 
 def _case(text: str):
-    """"P:N[:B[:S]]" -> (P, N, B, S), B and S by default "substep" and "lu" (their values are
-    checked by SimParams.check in :func:`main`); exit 2 on a malformed one."""
+    """"P:N[:B[:S[:U]]]" -> (P, N, B, S, U), B, S and U by default "substep", "lu" and "none"
+    (their values are checked by SimParams.check in :func:`main`); exit 2 on a malformed one."""
     parts = text.split(":")
     try:
-        if not 2 <= len(parts) <= 4:
+        if not 2 <= len(parts) <= 5:
             raise ValueError
-        book, solver = (parts[2:] + ["substep", "lu"][len(parts) - 2:])
-        return int(parts[0]), int(parts[1]), book, solver
+        book, solver, loops = (parts[2:] + ["substep", "lu", "none"][len(parts) - 2:])
+        return int(parts[0]), int(parts[1]), book, solver, loops
     except ValueError:
-        print(f"gpu_multirate: --pairs wants P:N[:B[:S]], got {text!r}", file=sys.stderr)
+        print(f"gpu_multirate: --pairs wants P:N[:B[:S[:U]]], got {text!r}", file=sys.stderr)
         sys.exit(2)
 
 
@@ -87,7 +90,7 @@ def main(argv=None):
     ap.add_argument("--run", default=str(ROOT / "experiments/results/cpu_reflex_default"))
     ap.add_argument("--sizes", type=int, nargs="+", default=[1024, 4096])
     ap.add_argument("--substeps", type=int, nargs="+", default=[1, 4])
-    ap.add_argument("--pairs", nargs="*", help="P:N[:B[:S]] instead of sizes × substeps")
+    ap.add_argument("--pairs", nargs="*", help="P:N[:B[:S[:U]]] instead of sizes × substeps")
     ap.add_argument("--t-final", type=float, default=10.0)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--out", help="write the JSON here as well")
@@ -98,18 +101,19 @@ def main(argv=None):
 
     _, genome, cfg = read_run("gpu_multirate", args.run)          # exit 2 on a bad run
     pairs = ([_case(p) for p in args.pairs] if args.pairs
-             else [(P, n, "substep", "lu") for P in args.sizes for n in args.substeps])
-    for P, n, book, solver in pairs:             # every case checked before any is timed
+             else [(P, n, "substep", "lu", "none") for P in args.sizes for n in args.substeps])
+    for P, n, book, solver, loops in pairs:      # every case checked before any is timed
         try:
-            cfg.sim_params(args.t_final, **overrides(n, book, solver)).check()
+            cfg.sim_params(args.t_final, **overrides(n, book, solver, loops)).check()
         except (TypeError, ValueError) as e:
-            print(f"gpu_multirate: --pairs {P}:{n}:{book}:{solver}: {e}", file=sys.stderr)
+            print(f"gpu_multirate: --pairs {P}:{n}:{book}:{solver}:{loops}: {e}", file=sys.stderr)
             sys.exit(2)
     out = {"device": str(jax.devices()[0]), "jax": jax.__version__, "run": args.run, "rows": [], "bare": {}}
-    for P, n, book, solver in pairs:
+    for P, n, book, solver, loops in pairs:
         if P not in out["bare"]:
             out["bare"][P] = bare_rate(P, cfg.dt)
-        row = generation(cfg, genome, P, n, args.t_final, args.repeats, bookkeeping=book, solver=solver)
+        row = generation(cfg, genome, P, n, args.t_final, args.repeats, bookkeeping=book, solver=solver,
+                         loops=loops)
         row["bare_mjx_steps_per_s"] = out["bare"][P]
         row["bare_generation_s"] = P * round(args.t_final / cfg.dt) / out["bare"][P]
         row["ratio_vs_bare"] = row["steps_per_s"] / out["bare"][P]

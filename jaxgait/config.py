@@ -61,8 +61,8 @@ from typing import Any
 import numpy as np
 
 from .controller import ControllerSpec, is_legacy, spec_from_legacy
-from .params import (FEEDFORWARDS, LEGACY_CONTACT, MUSCLE_SETS, NORMAL_LAWS, PAPER_S,  # noqa: F401
-                     ContactParams, CostParams, MuscleParams, SimParams, muscle_set)
+from .params import (FEEDFORWARDS, LEGACY_CONTACT, LEGACY_SIM, MUSCLE_SETS, NORMAL_LAWS,  # noqa: F401
+                     PAPER_S, RECORDED_SIM, ContactParams, CostParams, MuscleParams, SimParams, muscle_set)
 
 N_S = 9
 OPTIMIZERS = ("ga", "cmaes")
@@ -116,8 +116,9 @@ class TrainConfig:
     #: Rollouts per individual in the cost (SimParams.robust_samples): the nominal one plus
     #: perturbed initial conditions; the worst cost counts. 1 = the paper's single rollout.
     robust_samples: int = 1
-    #: Further SimParams fields (``[sim]`` table).
-    sim: dict = field(default_factory=dict)
+    #: Further SimParams fields (``[sim]`` table). Always holds the step's numerical choices
+    #: (params.RECORDED_SIM), so that a saved run keeps them whatever the defaults become.
+    sim: dict = field(default_factory=lambda: {k: getattr(SimParams, k) for k in RECORDED_SIM})
     #: Gait data file (None: the embedded default data).
     data: str | None = None
     #: The muscle set ("gh10" physiological, the default; "kimjo" = [KJ] Table 2 as printed).
@@ -222,9 +223,11 @@ class TrainConfig:
         checkpoint). Missing fields take the dataclass defaults, never a preset's values: a
         saved run re-simulates the same whatever the presets are now. A config saved before
         the controller parts is translated (same rollout, muscle set "kimjo"), and one saved
-        before the ``contact`` table gets the contact it was trained with (LEGACY_CONTACT)."""
+        before the ``contact`` table gets the contact it was trained with (LEGACY_CONTACT), one
+        saved before the step's numerical choices were recorded the ones it had (LEGACY_SIM)."""
         d = translate_legacy(d)
         d.setdefault("contact", dict(LEGACY_CONTACT))
+        d["sim"] = {**LEGACY_SIM, **d.get("sim", {})}
         return build_config(overrides=d, source=source, preset=d.get("preset", cls.preset),
                             layer_preset=False)
 
@@ -262,8 +265,12 @@ GA_BASE = {"optimizer": "ga", "init_default": False, "cma_sigma": 0.1, "cost": {
 #: (SimParams.solver = "gauss"), 1.46 × the LU step on an H100 at batch 4096 (docs/benchmarks.md,
 #: "Multi-rate stepping"); the same solution to float round-off. The CPU presets keep LU: the
 #: default search is chaotic in the last bits, and the switch alone once lost its walker
-#: (docs/benchmarks.md, same section). Saved runs keep the solver they were trained with.
-GPU_SIM = {"solver": "gauss"}
+#: (docs/benchmarks.md, same section). Also the step's inner loops unrolled (SimParams.unroll =
+#: "all"): 1.29 × the rolled step on an H200 at batch 4096 with substeps = 4, 1.19 × over the
+#: paper-scale search (docs/benchmarks.md, "Unrolled inner loops"); with the presets' substeps =
+#: 1 only the CE bisection unrolls (1.04 × at substeps = 4). On the CPU the loops stay rolled.
+#: Saved runs keep the choices they were trained with (params.RECORDED_SIM).
+GPU_SIM = {"solver": "gauss", "unroll": "all"}
 
 PRESETS: dict[str, dict[str, Any]] = {
     # The paper-faithful controller on a 2-core CPU: 64 x 5 s x 20 generations.
@@ -440,6 +447,8 @@ def build_config(*, preset: str | None = None, file_values: dict | None = None,
     values["controller"] = spec.to_dict()
     # every contact constant, so that a saved run keeps them whatever the defaults become
     values["contact"] = dataclasses.asdict(ContactParams(**values.get("contact", {})))
+    # and the step's numerical choices (solver, loops), for the same reason
+    values["sim"] = {**{k: getattr(SimParams, k) for k in RECORDED_SIM}, **values.get("sim", {})}
     n = spec.genome_dim
     slo, shi = spec.bounds_arrays()
     for k, default in (("lo", slo), ("hi", shi)):

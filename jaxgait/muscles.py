@@ -222,7 +222,7 @@ def ce_velocity(l_ce, l_mtc, a, mp: MuscleParams):
     return force_velocity_inverse(f_se / (afl * f_max), mp)
 
 
-def ce_step(l_ce, l_mtc, a, dt, mp: MuscleParams):
+def ce_step(l_ce, l_mtc, a, dt, mp: MuscleParams, unroll: bool = False):
     """One step of l̇_CE = g(l_CE) (:func:`ce_velocity`), by ``mp.ce_solver``:
 
     * "linear_implicit": l_CE + dt g / (1 - dt g'), g' = ∂g/∂l_CE (elementwise jvp);
@@ -231,7 +231,7 @@ def ce_step(l_ce, l_mtc, a, dt, mp: MuscleParams):
     Either way the result is clipped to [0.05, 3] l_opt.
     """
     if mp.ce_solver == "backward_euler":
-        return ce_step_backward_euler(l_ce, l_mtc, a, dt, mp)
+        return ce_step_backward_euler(l_ce, l_mtc, a, dt, mp, unroll=unroll)
     if mp.ce_solver != "linear_implicit":
         raise ValueError(f"unknown ce_solver {mp.ce_solver!r} (choose from linear_implicit, backward_euler)")
     g, dg = jax.jvp(lambda l: ce_velocity(l, l_mtc, a, mp), (l_ce,), (jnp.ones_like(l_ce),))
@@ -246,7 +246,8 @@ def ce_step(l_ce, l_mtc, a, dt, mp: MuscleParams):
 CE_BISECTION_STEPS = 16
 
 
-def ce_step_backward_euler(l_ce, l_mtc, a, dt, mp: MuscleParams, iters: int = CE_BISECTION_STEPS):
+def ce_step_backward_euler(l_ce, l_mtc, a, dt, mp: MuscleParams, iters: int = CE_BISECTION_STEPS,
+                           unroll: bool = False):
     """Backward Euler: the root l_new of h(l_new) = l_new - l_CE - dt g(l_new), elementwise.
 
     g ∈ [-v_max, v_len] (v_len: f_v⁻¹ at its lengthening clip), so h(l_CE - dt v_max) ≤ 0 ≤
@@ -254,6 +255,8 @@ def ce_step_backward_euler(l_ce, l_mtc, a, dt, mp: MuscleParams, iters: int = CE
     implicit step it cannot overshoot the tendon's slack point: a step into slack (F_SE = 0,
     g = -v_max) has h > 0. The derivative with respect to l_CE, l_MTC and a is that of the root
     (implicit function theorem), through one Newton step from the bisection's root.
+    ``unroll``: the bisection as straight-line code that XLA fuses (SimParams.unroll), not a
+    loop; the same operations.
     """
     dt = jnp.asarray(dt, l_ce.dtype)
     v_max = jnp.asarray(mp.vmax(), l_ce.dtype)
@@ -269,7 +272,7 @@ def ce_step_backward_euler(l_ce, l_mtc, a, dt, mp: MuscleParams, iters: int = CE
         pos = h(mid, l0, lm0, a0) > 0
         return jnp.where(pos, lo, mid), jnp.where(pos, mid, hi)
 
-    lo, hi = jax.lax.fori_loop(0, iters, body_, (l0 - dt * v_max, l0 + dt * v_len))
+    lo, hi = jax.lax.fori_loop(0, iters, body_, (l0 - dt * v_max, l0 + dt * v_len), unroll=bool(unroll) or 1)
     root = 0.5 * (lo + hi)
     dh = jax.lax.stop_gradient(jax.jvp(lambda x: h(x, l0, lm0, a0), (root,), (jnp.ones_like(root),))[1])
     dh = jnp.where(jnp.abs(dh) > 1e-6, dh, 1.0)

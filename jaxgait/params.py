@@ -624,6 +624,20 @@ class SimParams:
     #: ``simulation.gauss_jordan``; the same solution to float round-off, in a few fused kernels
     #: instead of LU's library calls, for the GPU). A numerical choice.
     solver: str = "lu"
+    #: Inner loops of the step written out as straight-line code [not in paper] (issue 12 §2),
+    #: so that XLA fuses their iterations: "none" (the default; saved runs re-simulate as they
+    #: were trained), "ce" (the 16 bisection steps of the CE step,
+    #: ``muscles.ce_step_backward_euler``: the same operations, bitwise the same rollout on the
+    #: CPU) or "all" (also the sub-step scan of a body step; XLA then fuses across sub-steps and
+    #: the float round-off changes). On a GPU each iteration of a loop costs a round of
+    #: kernel launches and a wait for its condition (docs/benchmarks.md). On the CPU backend the
+    #: loops stay rolled whatever this says: there the unrolled code compiles ~3x longer and
+    #: runs ~5x slower. A compilation choice.
+    unroll: str = "none"
+    #: Body steps per iteration of the rollout's loop (``jax.lax.scan``'s ``unroll``) [not in
+    #: paper]: 1 (the default) is one body step per iteration; k > 1 writes k of them out, which
+    #: XLA may fuse across. The same steps in the same order. A compilation choice.
+    unroll_body: int = 1
     #: Record every ``decimation`` steps when a trajectory is requested.
     decimation: int = 10
     #: Fall detection: trunk COM below this fraction of its initial height.
@@ -688,11 +702,14 @@ class SimParams:
             raise ValueError(f"dt ({self.dt}) must not exceed t_final ({self.t_final})")
         for name, allowed in (("integrator", ("implicit", "mjx_euler")), ("robust_reduce", ("max", "mean")),
                               ("robust_design", ("golden", "axes")), ("bookkeeping", ("substep", "body")),
-                              ("solver", ("lu", "gauss"))):
+                              ("solver", ("lu", "gauss")), ("unroll", ("none", "ce", "all"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"sim.{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
         if self.robust_push and not (self.robust_push_t0 >= 0 and self.robust_push_duration > 0):
             raise ValueError("sim.robust_push_t0 must be >= 0 s and sim.robust_push_duration > 0 s")
+        u = self.unroll_body
+        if isinstance(u, bool) or not isinstance(u, int) or u < 1:
+            raise ValueError(f"sim.unroll_body must be an integer >= 1, got {u!r}")
         n = self.substeps
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ValueError(f"sim.substeps must be an integer >= 1, got {n!r}")
@@ -708,6 +725,13 @@ class SimParams:
                         ("remat_chunk", self.remat_chunk)):
             if v % n:
                 raise ValueError(f"sim.substeps = {n} must divide {name} = {v}")
+
+
+#: The numerical choices of SimParams that every config records in its ``sim`` table
+#: (config.build_config), so that a saved run keeps them whatever the defaults become, and the
+#: values of the runs saved before they were recorded (2026-12-21; the defaults then).
+RECORDED_SIM = ("solver", "unroll", "unroll_body")
+LEGACY_SIM = {"solver": "lu", "unroll": "none", "unroll_body": 1}
 
 
 @dataclass(frozen=True)

@@ -303,7 +303,7 @@ def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, p
         qpos_new, qvel_new = _implicit_solve(st, M, D, qfrc - b, qpos, qvel)
 
     act = muscles.activation_step(state.act, u, st.dt, st.ap)
-    l_ce = jax.vmap(lambda l, lm, a: ce_step(l, lm, a, st.dt, st.mp))(state.l_ce, l_mtc, act)
+    l_ce = jax.vmap(lambda l, lm, a: ce_step(l, lm, a, st.dt, st.mp, _unroll(st) != "none"))(state.l_ce, l_mtc, act)
     anchor = contact.update_anchor(pos, vel, state.anchor, w, st.dt, st.cp)
 
     on, strike, t_off = foot_events(st, state, load)
@@ -337,6 +337,12 @@ def rigid_terms(mx, data, qpos, qvel):
     return M, -f
 
 
+def _unroll(st: Statics) -> str:
+    """SimParams.unroll where it pays, on a GPU; "none" on the CPU, where the unrolled loops
+    compile ~3x longer and run ~5x slower (docs/benchmarks.md) and change only the round-off."""
+    return st.sp.unroll if jax.default_backend() == "gpu" else "none"
+
+
 def body_step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, push=None):
     """``SimParams.substeps`` = N steps of dt that share M and b from one MJX evaluation at the
     start (multi-rate stepping): contact, muscles, controller, the implicit matrix D and the
@@ -356,7 +362,7 @@ def body_step(st: Statics, mx, data, params: dict, tables: Tables, state: SimSta
     rigid = rigid_terms(mx, data, state.qpos, state.qvel)
     per_sub = st.sp.bookkeeping == "substep"
     new, grfs = jax.lax.scan(lambda s, _: step(st, mx, data, params, tables, s, push, rigid, per_sub),
-                             state, None, length=n)
+                             state, None, length=n, unroll=n if _unroll(st) == "all" else 1)
     peak = jnp.max(jax.vmap(_foot_loads)(grfs), axis=0)
     if per_sub:
         return new, grfs[-1], peak
@@ -534,9 +540,13 @@ def _summarize(st: Statics, state: SimState, trajectory) -> Summary:
     # After a fall the barrier counts for the rest of the horizon at the trunk height of a body
     # on the ground (at most the fall threshold), whatever criterion stopped the run (low trunk,
     # pitch, joint range): otherwise a run that ends early by pitch or joint range with the trunk
-    # still high would look better than one that keeps walking and dips.
+    # still high would look better than one that keeps walking and dips. Only a frozen
+    # (fallen or diverged) individual has a rest of the horizon: a live one's clock ends within
+    # float32 round-off of t_f (Σ dt falls 2.6 ms short of 10 s), and that residue times the
+    # barrier at the fall height is not a cost.
     y_tail = jnp.minimum(com[1], st.sp.fall_height_frac * state.y_init)
-    bar_tail = barrier(y_tail, state.y_init, st.costp) * (st.sp.t_final - state.t)
+    rest = jnp.where(state.fallen | state.diverged, st.sp.t_final - state.t, 0.0)
+    bar_tail = barrier(y_tail, state.y_init, st.costp) * rest
     return Summary(
         x_final=com[0], y_min=state.y_min, y_max=state.y_max, y_init=state.y_init,
         x_init=state.x_init,
@@ -575,11 +585,11 @@ def rollout_one(st: Statics, mx, data0, genome, tables: Tables, q0_legs, qd0_leg
 
     if not record:
         if early_exit:
-            state = _chunked(one, state, n_steps // n, st.sp.chunk // n)
+            state = _chunked(one, state, n_steps // n, st.sp.chunk // n, st.sp.unroll_body)
         elif st.sp.remat_chunk:
             state = _checkpointed(one, state, n_steps // n, st.sp.remat_chunk // n)
         else:
-            state, _ = jax.lax.scan(one, state, None, length=n_steps // n)
+            state, _ = jax.lax.scan(one, state, None, length=n_steps // n, unroll=st.sp.unroll_body)
         return _summarize(st, state, None)
 
     dec = st.sp.decimation // n
@@ -602,8 +612,9 @@ def _report_horizon(report, out: Summary, t_final: float) -> None:
         jax.debug.callback(report, jnp.max(out.fall_time) / t_final)
 
 
-def _chunked(one, state: SimState, n_steps: int, chunk: int) -> SimState:
-    """``n_steps`` steps as a while-loop over chunks that ends when the individual is frozen."""
+def _chunked(one, state: SimState, n_steps: int, chunk: int, unroll: int = 1) -> SimState:
+    """``n_steps`` steps as a while-loop over chunks that ends when the individual is frozen
+    (each chunk a scan of ``unroll`` steps per iteration)."""
     chunk = max(1, min(int(chunk), n_steps))
     n_chunks, rest = divmod(n_steps, chunk)
 
@@ -613,7 +624,7 @@ def _chunked(one, state: SimState, n_steps: int, chunk: int) -> SimState:
 
     def body_(c):
         i, s = c
-        s, _ = jax.lax.scan(one, s, None, length=chunk)
+        s, _ = jax.lax.scan(one, s, None, length=chunk, unroll=unroll)
         return i + 1, s
 
     _, state = jax.lax.while_loop(cond, body_, (jnp.asarray(0), state))

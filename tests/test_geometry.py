@@ -200,6 +200,26 @@ def test_backward_euler_ce_step_reaches_the_hill_steady_state_of_a_stretch():
     np.testing.assert_allclose(F, steady, rtol=2e-3)
 
 
+def test_unrolled_ce_bisection_is_the_loop_bit_for_bit():
+    """SimParams.unroll: the 16 bisection steps written out are the same operations as the loop,
+    so the CE step is bitwise the same, at lengths from slack to stretched tendons and at every
+    activation (issue 12 §4: a change meant to be exact keeps the result)."""
+    mp = GH10
+    rng = np.random.default_rng(7)
+    n = 256
+    l_opt, l_slack = np.asarray(mp.l_opt), np.asarray(mp.l_slack)
+    l_ce = jnp.asarray(l_opt * rng.uniform(0.5, 1.5, (n, 9)), jnp.float32)
+    l_mtc = jnp.asarray(l_ce + l_slack * rng.uniform(0.97, 1.06, (n, 9)), jnp.float32)
+    a = jnp.asarray(rng.uniform(0.01, 1.0, (n, 9)), jnp.float32)
+
+    def step(unroll):
+        return jax.jit(jax.vmap(lambda l, m, x: muscles.ce_step(l, m, x, 2.5e-4, mp, unroll)))(l_ce, l_mtc, a)
+
+    rolled, unrolled = np.asarray(step(False)), np.asarray(step(True))
+    assert np.all(rolled != np.asarray(l_ce))                  # the step moves every fibre
+    np.testing.assert_array_equal(unrolled, rolled)
+
+
 # --------------------------------------------------------------------------------------------
 # Validation targets on the embedded data (issue 9 §2, §3)
 # --------------------------------------------------------------------------------------------

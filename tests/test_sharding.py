@@ -90,16 +90,28 @@ def test_checkpoint_from_4_devices_resumes_on_1(tmp_path):
     common = ["--preset", "quick", "--population", "6", "--t-final", "0.05", "--seed", "5",
               "--no-progress"]
     a, b = tmp_path / "a", tmp_path / "b"
-    train = "import sys; from jaxgait.train import main; sys.exit(main(sys.argv[1:]))"
-    _run(train, *common, "--generations", "1", "--out", a, "--devices", "4")
-    meta = json.loads((a / "result.json").read_text())
-    assert meta["devices"] == 4
-    _run(train, "--resume", "--generations", "2", "--out", a, "--devices", "1", "--no-progress")
-    # The same 4 host devices as the resume (of which --devices 1 uses one), so that the two
-    # 1-device runs are the same XLA program and the second is a compilation-cache hit.
-    _run(train, *common, "--generations", "2", "--out", b, "--devices", "1")
+    # The three runs in one process of 4 host devices (one start-up and one compilation of each
+    # program instead of three): the first on all 4, its resume and the uninterrupted run on one
+    # of them (--devices 1), so the two 1-device runs are the same XLA program. Each run's
+    # result.json is read back between the runs, so that the resume finds what the 4-device run
+    # left on disk, not anything in memory.
+    train = textwrap.dedent("""
+        import json, sys
+        from pathlib import Path
+        from jaxgait.train import main
+        devices = []
+        for argv in json.loads(sys.argv[1]):
+            assert main(argv) == 0, argv
+            out = Path(argv[argv.index("--out") + 1])
+            devices.append(json.loads((out / "result.json").read_text())["devices"])
+        print(json.dumps(devices))
+    """)
+    runs = [[*common, "--generations", "1", "--out", str(a), "--devices", "4"],
+            ["--resume", "--generations", "2", "--out", str(a), "--devices", "1", "--no-progress"],
+            [*common, "--generations", "2", "--out", str(b), "--devices", "1"]]
+    devices = json.loads(_run(train, json.dumps(runs)).strip().splitlines()[-1])
+    assert devices == [4, 1, 1]
     ra, rb = (json.loads((d / "result.json").read_text()) for d in (a, b))
-    assert ra["devices"] == 1
     np.testing.assert_allclose(ra["ga_best_s"], rb["ga_best_s"], rtol=1e-6)
     for k in rb["cost_history"]:
         np.testing.assert_allclose(ra["cost_history"][k], rb["cost_history"][k], rtol=1e-5)

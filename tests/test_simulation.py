@@ -235,6 +235,30 @@ def test_initial_state_on_ground_and_muscles_at_equilibrium(sim, s):
     assert np.sum(f_se > 1.0) >= 4
 
 
+def test_a_live_individuals_barrier_does_not_depend_on_its_clocks_round_off(sim):
+    """Σ dt in float32 ends short of t_f (2.6 ms at 10 s, 5.9 ms at 16 s): a live walker's
+    barrier term is its integral over the run, whatever that residue; only a fallen one is
+    charged the barrier at the fall height for the rest of the horizon."""
+    from jaxgait.cost import barrier
+
+    st = sim.statics
+    t_f = st.sp.t_final
+    s0 = initial(sim, PAPER_S)
+    summarize = jax.jit(lambda s: S._summarize(st, s, None))
+    f32 = lambda v: jnp.asarray(v, jnp.float32)             # noqa: E731
+    b_sum = 0.05                                            # ∫ B dt so far (s)
+    for residue in (0.0, 4e-7, 6e-3):
+        live = dataclasses.replace(s0, t=f32(t_f - residue), barrier_sum=f32(b_sum))
+        assert float(summarize(live).barrier_mean) == pytest.approx(b_sum / t_f, rel=1e-6), residue
+    t_fall = 0.5 * t_f
+    fallen = dataclasses.replace(s0, t=f32(t_fall), barrier_sum=f32(b_sum), alive=jnp.array(False),
+                                 fallen=jnp.array(True), fall_time=f32(t_fall))
+    y_fall = st.sp.fall_height_frac * float(s0.y_init)      # the trunk is above it: the tail's height
+    tail = float(barrier(f32(y_fall), s0.y_init, st.costp)) * (t_f - t_fall)
+    assert tail > 10 * b_sum
+    assert float(summarize(fallen).barrier_mean) == pytest.approx((b_sum + tail) / t_f, rel=1e-5)
+
+
 # --------------------------------------------------------------------------------------------
 # (f) trunk-feedback sign
 # --------------------------------------------------------------------------------------------

@@ -81,6 +81,8 @@ def test_bad_flags(capsys, tmp_path, argv, needle):
     ("robust_design.toml", "[sim]\nrobust_design = \"axis\"\n", "robust_design"),
     ("bookkeeping.toml", "[sim]\nsubsteps = 4\ndecimation = 20\nbookkeeping = \"sometimes\"\n",
      "sim.bookkeeping"),
+    ("unroll.toml", "[sim]\nunroll = \"everything\"\n", "sim.unroll"),
+    ("unroll_body.toml", "[sim]\nunroll_body = 0\n", "sim.unroll_body"),
     ("remat_negative.toml", "[sim]\nremat_chunk = -400\n", "remat_chunk"),
     ("remat_substeps.toml", "[sim]\nsubsteps = 4\ndecimation = 20\nremat_chunk = 402\n",
      "remat_chunk = 402"),
@@ -322,17 +324,30 @@ def test_presets_valid_and_paper_numbers():
 
 
 def test_gpu_presets_solve_by_gauss_jordan_and_saved_runs_keep_their_solver():
-    """The GPU presets' step solves (M - dt D) q̈ = Q by Gauss–Jordan, the CPU default by LU, and
-    a run saved before the presets named a solver (its ``sim`` table without one) re-simulates
-    with LU, the solver it was trained with, whatever the presets say now."""
+    """The GPU presets' step solves (M - dt D) q̈ = Q by Gauss–Jordan with its loops unrolled,
+    the CPU default by LU with loops; every config records those choices, and a run saved
+    before they were recorded (its ``sim`` table without them) re-simulates with LU and loops,
+    what it was trained with, whatever the presets or the SimParams defaults say now."""
     for name in ("paper", "reflex-gpu", "walk-gpu"):
-        assert jconfig.build_config(preset=name).sim_params().solver == "gauss", name
+        sp = jconfig.build_config(preset=name).sim_params()
+        assert (sp.solver, sp.unroll) == ("gauss", "all"), name
     for name in ("default", "quick", "walk", "hybrid"):
-        assert jconfig.build_config(preset=name).sim_params().solver == "lu", name
+        sp = jconfig.build_config(preset=name).sim_params()
+        assert (sp.solver, sp.unroll) == ("lu", "none"), name
     saved = jconfig.build_config(preset="reflex-gpu").to_dict()
-    del saved["sim"]["solver"]
+    assert {"solver", "unroll", "unroll_body"} <= set(saved["sim"])
+    assert jconfig.build_config(preset="default").to_dict()["sim"]["solver"] == "lu"
+    del saved["sim"]["solver"], saved["sim"]["unroll"]
     back = jconfig.TrainConfig.from_dict(saved)
-    assert back.sim_params().solver == "lu" and back.sim["robust_dpitch"] == 0.05
+    assert (back.sim_params().solver, back.sim_params().unroll) == ("lu", "none")
+    assert back.sim["robust_dpitch"] == 0.05
+    # a recorded choice survives a change of the default
+    default_run = jconfig.build_config(preset="default").to_dict()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(jconfig.SimParams, "solver", "gauss")
+        assert jconfig.build_config(preset="default").sim_params().solver == "gauss"
+        kept = jconfig.TrainConfig.from_dict(default_run)
+    assert kept.sim_params().solver == "lu"
 
 
 # ---------------------------------------------------------------------------------------------
