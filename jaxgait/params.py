@@ -627,8 +627,8 @@ class SimParams:
     #: Inner loops of the step written out as straight-line code [not in paper] (issue 12 §2),
     #: so that XLA fuses their iterations: "none" (the default; saved runs re-simulate as they
     #: were trained), "ce" (the 16 bisection steps of the CE step,
-    #: ``muscles.ce_step_backward_euler``: the same operations, bitwise the same rollout on the
-    #: CPU) or "all" (also the sub-step scan of a body step; XLA then fuses across sub-steps and
+    #: ``muscles.ce_step_backward_euler``: the same operations, the CE step bitwise the loop's,
+    #: tests/test_geometry.py) or "all" (also the sub-step scan of a body step; XLA then fuses across sub-steps and
     #: the float round-off changes). On a GPU each iteration of a loop costs a round of
     #: kernel launches and a wait for its condition (docs/benchmarks.md). On the CPU backend the
     #: loops stay rolled whatever this says: there the unrolled code compiles ~3x longer and
