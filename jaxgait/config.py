@@ -68,6 +68,11 @@ N_S = 9
 OPTIMIZERS = ("ga", "cmaes")
 
 
+def _recorded_sim() -> dict:
+    """Today's SimParams defaults of the choices every config records (params.RECORDED_SIM)."""
+    return {k: getattr(SimParams, k) for k in RECORDED_SIM}
+
+
 class ConfigError(ValueError):
     """An invalid configuration; the message is one line."""
 
@@ -118,7 +123,7 @@ class TrainConfig:
     robust_samples: int = 1
     #: Further SimParams fields (``[sim]`` table). Always holds the step's numerical choices
     #: (params.RECORDED_SIM), so that a saved run keeps them whatever the defaults become.
-    sim: dict = field(default_factory=lambda: {k: getattr(SimParams, k) for k in RECORDED_SIM})
+    sim: dict = field(default_factory=_recorded_sim)
     #: Gait data file (None: the embedded default data).
     data: str | None = None
     #: The muscle set ("gh10" physiological, the default; "kimjo" = [KJ] Table 2 as printed).
@@ -448,7 +453,7 @@ def build_config(*, preset: str | None = None, file_values: dict | None = None,
     # every contact constant, so that a saved run keeps them whatever the defaults become
     values["contact"] = dataclasses.asdict(ContactParams(**values.get("contact", {})))
     # and the step's numerical choices (solver, loops), for the same reason
-    values["sim"] = {**{k: getattr(SimParams, k) for k in RECORDED_SIM}, **values.get("sim", {})}
+    values["sim"] = {**_recorded_sim(), **values.get("sim", {})}
     n = spec.genome_dim
     slo, shi = spec.bounds_arrays()
     for k, default in (("lo", slo), ("hi", shi)):

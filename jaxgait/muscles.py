@@ -272,7 +272,7 @@ def ce_step_backward_euler(l_ce, l_mtc, a, dt, mp: MuscleParams, iters: int = CE
         pos = h(mid, l0, lm0, a0) > 0
         return jnp.where(pos, lo, mid), jnp.where(pos, mid, hi)
 
-    lo, hi = jax.lax.fori_loop(0, iters, body_, (l0 - dt * v_max, l0 + dt * v_len), unroll=bool(unroll) or 1)
+    lo, hi = jax.lax.fori_loop(0, iters, body_, (l0 - dt * v_max, l0 + dt * v_len), unroll=True if unroll else 1)
     root = 0.5 * (lo + hi)
     dh = jax.lax.stop_gradient(jax.jvp(lambda x: h(x, l0, lm0, a0), (root,), (jnp.ones_like(root),))[1])
     dh = jnp.where(jnp.abs(dh) > 1e-6, dh, 1.0)

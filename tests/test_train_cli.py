@@ -336,13 +336,13 @@ def test_gpu_presets_solve_by_gauss_jordan_and_saved_runs_keep_their_solver():
         assert (sp.solver, sp.unroll) == ("lu", "none"), name
     saved = jconfig.build_config(preset="reflex-gpu").to_dict()
     assert {"solver", "unroll", "unroll_body"} <= set(saved["sim"])
-    assert jconfig.build_config(preset="default").to_dict()["sim"]["solver"] == "lu"
+    default_run = jconfig.build_config(preset="default").to_dict()
+    assert default_run["sim"]["solver"] == "lu"
     del saved["sim"]["solver"], saved["sim"]["unroll"]
     back = jconfig.TrainConfig.from_dict(saved)
     assert (back.sim_params().solver, back.sim_params().unroll) == ("lu", "none")
     assert back.sim["robust_dpitch"] == 0.05
     # a recorded choice survives a change of the default
-    default_run = jconfig.build_config(preset="default").to_dict()
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(jconfig.SimParams, "solver", "gauss")
         assert jconfig.build_config(preset="default").sim_params().solver == "gauss"
