@@ -1,6 +1,6 @@
 """Inverse-forward consistency of the muscle model (issue 9 §3), both muscle sets.
 
-For each muscle set (gh10, kimjo) and each excitation variant (``feed_a``: the estimated a fed
+For each muscle set (``MUSCLE_SETS``: gh10, kimjo, gh10_r0) and each excitation variant (``feed_a``: the estimated a fed
 as u, as the paper's feed-forward does; ``invert``: u from a and ȧ by inverting the activation
 dynamics), with the per-frame estimate of [KJ] §2.3, and ``cycle`` (the estimate over the whole
 cycle with activation dynamics, :mod:`jaxgait.cycle_estimate`, u inverted),
@@ -10,7 +10,7 @@ the data's torques over the next cycle.
 
     python experiments/inverse_forward.py [--out experiments/results]
 
-writes ``inverse_forward_gh10.png``, ``inverse_forward_kimjo.png`` (data torque against the
+writes ``inverse_forward_<set>.png`` per set (data torque against the
 reproduced torque per joint, right leg; the left leg is the same cycle half a period later) and
 ``inverse_forward.json`` (RMS error / torque RMS per leg and joint; also kimjo with the
 backward-Euler CE step of gh10, to separate the integrator's share), each atomically.
@@ -123,7 +123,8 @@ def main(argv=None) -> int:
         print(f"kimjo (backward-Euler CE step) {v:7s} rel RMS (right leg) " + ", ".join(
             f"{j} {100 * x:.1f} %" for j, x in zip(JOINT_NAMES, r.rel[0])))
     jio.atomic_write_json(out / "inverse_forward.json", record)
-    print(f"wrote {out}/inverse_forward_gh10.png, {out}/inverse_forward_kimjo.png, {out}/inverse_forward.json")
+    print("wrote " + ", ".join(f"{out}/inverse_forward_{n}.png" for n in MUSCLE_SETS)
+          + f", {out}/inverse_forward.json")
     return 0
 
 

@@ -12,7 +12,9 @@ A controller is a composition (:class:`jaxgait.control.base.Composite`) of parts
 * ``reflex``: the muscle reflexes of [GH10] with neural delays, :mod:`jaxgait.control.reflex`;
 * ``initial``: initial-state offsets as genes (after SCONE), :mod:`jaxgait.control.initial`;
 * ``prestim``: per-muscle constant excitations in stance and swing (after SCONE's per-state
-  C0), :mod:`jaxgait.control.prestim`.
+  C0), :mod:`jaxgait.control.prestim`;
+* ``force``: stance force feedback on chosen muscles (TA by default; after SCONE's two-state
+  controller), :mod:`jaxgait.control.force`.
 
 plus a gait clock (:mod:`jaxgait.control.clock`: ``free`` | ``reset`` | ``sync``).
 
@@ -47,6 +49,7 @@ from .params import PHASE_HOLD
 
 
 def _part_classes():
+    from .control.force import ForceFeedback
     from .control.initial import InitialState
     from .control.paper import FeedForward, TrunkPD
     from .control.prestim import PreStim
@@ -54,10 +57,10 @@ def _part_classes():
     from .control.reflex import Reflex
     from .control.tracking import Tracking
     return {"feedforward": FeedForward, "trunk": TrunkPD, "tracking": Tracking, "reserve": Reserve,
-            "reflex": Reflex, "initial": InitialState, "prestim": PreStim}
+            "reflex": Reflex, "initial": InitialState, "prestim": PreStim, "force": ForceFeedback}
 
 
-PARTS = ("feedforward", "trunk", "tracking", "reserve", "reflex", "initial", "prestim")
+PARTS = ("feedforward", "trunk", "tracking", "reserve", "reflex", "initial", "prestim", "force")
 
 
 def _freeze(d) -> tuple:

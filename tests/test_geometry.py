@@ -318,6 +318,20 @@ def test_cycle_estimate_consistency_within_ten_percent_at_the_ankle(cycle_gh10):
     assert cycle_gh10[1].rel[:, 2].max() <= consistency.TARGET_REL_RMS
 
 
+def test_gh10_torque_set_cycle_estimate_makes_the_data_torques_at_every_joint(gait):
+    """Issue 9 §3 with the gh10_r0 set ([GH10]'s joint torques r0 cos(φ − φ_max) F, made
+    energy-consistent as F_max / ρ on the ρ r0 arm): the plantarflexors are then strong enough at
+    push-off, so the cycle estimate's inverted excitation makes the data's hip, knee and ankle
+    torques within 10 % RMS on both legs (3 fixed-point iterations: 1.3 / 2.7 / 2.9 %), where
+    gh10's ankle stays at 18 % (the xfail above)."""
+    mp = muscle_set("gh10_r0")
+    ce = cycle_estimate.estimate_cycle(gait, mp, cp=CycleEstimationParams(iterations=3))
+    assert ce.u.min() >= -1e-5 and ce.u.max() <= 1.0 + 1e-5
+    r = consistency.run(gait, mp=mp, variant="invert", profile=ce.a)
+    assert np.all(np.isfinite(r.tau_model))
+    assert r.rel.max() <= consistency.TARGET_REL_RMS
+
+
 def test_consistency_refuses_bad_estimate_and_profile(gait):
     with pytest.raises(ValueError, match="unknown estimate"):
         consistency.run(gait, mp=GH10, estimate="window")

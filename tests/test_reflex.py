@@ -341,3 +341,37 @@ def test_gradient_wrt_a_gain_matches_finite_differences(name):
     fd = (float(lj(x0 + h)) - float(lj(x0 - h))) / (2 * h)
     assert np.isfinite(g) and abs(g) > 1e-3
     np.testing.assert_allclose(g, fd, rtol=2e-3, atol=1e-3)
+
+
+# ------------------------------------------------------------ stance force feedback (force part)
+
+
+@pytest.mark.parametrize("dt", [2.5e-4, 5e-4])
+def test_force_part_feeds_back_the_stance_TA_force_after_exactly_its_delay(dt):
+    """jaxgait.control.force: a step of TA's F_SE at step k0 changes TA's u first at step
+    k0 + round(20 ms / dt), by kf · ΔF/F_max, on the loaded leg only; nothing else moves."""
+    from jaxgait.control.force import ForceFeedback
+    part = ForceFeedback()
+    assert [(q.name, q.default, q.lo) for q in part.params] == [("kf_stance_TA", 0.0, 0.0)]
+    p = {"kf_stance_TA": jnp.float32(0.7)}
+    n, k0, env = int(round(0.020 / dt)), 5, _env(dt)
+    f = lambda k: np.full((2, 9), 0.3 if k < k0 else 0.8)           # both legs' forces step
+    seq = _stack([_sensors(f=f(k), contact=(True, False)) for k in range(k0 + n + 6)])
+
+    @jax.jit
+    def roll(st0, xs):
+        return jax.lax.scan(lambda st, s: (lambda o: (o[0], o[1].u))(part.step(p, st, s, env)),
+                            st0, xs)[1]
+
+    u = np.asarray(roll(part.init(p, _sensors(f=f(0)), env), seq))
+    np.testing.assert_allclose(u[: k0 + n, 0, TA], 0.7 * 0.3, rtol=1e-6)
+    np.testing.assert_allclose(u[k0 + n:, 0, TA], 0.7 * 0.8, rtol=1e-6)
+    assert np.all(u[:, 1, :] == 0.0)                                 # swing leg: no term
+    assert np.all(np.delete(u, TA, axis=2) == 0.0)                   # only TA
+    from jaxgait.controller import ControllerSpec          # composed: its gene comes last
+    spec = ControllerSpec.from_dict({"parts": ["reflex", "force"], "genes": "ALL"})
+    assert spec.genome_dim == len(PARAMS) + 1 and spec.gene_names()[-1] == "kf_stance_TA"
+    with pytest.raises(ValueError):
+        ForceFeedback(delay=-0.01)
+    with pytest.raises(ValueError):
+        ForceFeedback(muscles=("TA", "tibialis_anterior"))

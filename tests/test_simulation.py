@@ -336,14 +336,16 @@ def test_gradient_matches_central_differences_float64():
     with jax.enable_x64(True):
         sim = simulator(0.1, 2.5e-4, float64=True)
         f = sim.cost_fn()
-        vg = jax.jit(jax.value_and_grad(lambda s: f(s).sum()))
-        s0 = jnp.asarray(PAPER_S[None], jnp.float64)
-        c0, g = vg(s0)
-        g = np.asarray(g)[0]
-        assert g.dtype == np.float64 and np.all(np.isfinite(g))
+        # one program: the batch holds s0 and its 18 shifts s0 ± h e_i (independent rollouts),
+        # so d(sum of costs)/d(row 0) is ∇cost(s0), and the costs give the central differences
+        vg = jax.jit(jax.value_and_grad(lambda s: (lambda c: (c.sum(), c))(f(s)), has_aux=True))
         h = 1e-5
-        fd = np.array([(float(vg(s0.at[0, i].add(h))[0]) - float(vg(s0.at[0, i].add(-h))[0])) / (2 * h)
-                       for i in range(9)])
+        s0 = np.asarray(PAPER_S, np.float64)
+        batch = jnp.asarray(s0 + np.concatenate([np.zeros((1, 9)), np.eye(9), -np.eye(9)]) * h)
+        (_, c), g = vg(batch)
+        c, g = np.asarray(c, np.float64), np.asarray(g)[0]
+        assert g.dtype == np.float64 and np.all(np.isfinite(g))
+        c0, fd = c[0], (c[1:10] - c[10:]) / (2 * h)
     assert np.isfinite(float(c0)) and np.abs(fd).max() > 0
     err = np.abs(g - fd)
     assert np.all(err <= 1e-4 * np.abs(fd).max()), (g, fd)
