@@ -40,8 +40,9 @@ def step_peaks(time, load_bw, t_min: float = 1.0, on: float = 0.05, window_s: fl
 
 
 def main(argv=None) -> int:
+    from jaxgait import io as jio
     from jaxgait.control.prestim import ABBREV, muscle_index
-    from jaxgait.evaluate import build_simulator, read_result, recorded_rollout, run_metrics
+    from jaxgait.evaluate import build_simulator, read_run, recorded_rollout, run_metrics
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run")
@@ -54,9 +55,12 @@ def main(argv=None) -> int:
     try:
         kfs = [float(x) for x in a.kf.split(",")]
         m = ABBREV[muscle_index(a.muscle)]
-        _, genome, cfg = read_result(a.run)
     except ValueError as e:
-        print(f"force_feedback_probe: {str(e).splitlines()[0]}", file=sys.stderr)
+        print(f"force_feedback_probe: error: {str(e).splitlines()[0]}", file=sys.stderr)
+        return 2
+    _, genome, cfg = read_run("force_feedback_probe", a.run)        # exit 2 on a bad run
+    if "force" in cfg.controller_spec().parts:
+        print("force_feedback_probe: error: the run already has a force part", file=sys.stderr)
         return 2
     rows = []
     for kf in kfs:
@@ -82,7 +86,7 @@ def main(argv=None) -> int:
                      "peak_activation": float(np.asarray(tr["act"])[0][:, :, ABBREV.index(m)].max())})
         print(json.dumps(rows[-1]), flush=True)
     if a.out:
-        Path(a.out).write_text(json.dumps({"run": a.run, "seconds": a.seconds, "rows": rows}, indent=1))
+        jio.atomic_write_json(Path(a.out), {"run": a.run, "seconds": a.seconds, "rows": rows})
     return 0
 
 

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 
 from . import delay as dl
 from .base import Drive, Param
-from .prestim import ABBREV, muscle_index
+from .prestim import ABBREV, muscle_indices
 
 #: Upper bound of every gain (per F_max; SCONE's RS2 starts TA's KF at 0.5).
 KF_MAX = 2.0
@@ -48,14 +48,12 @@ class ForceFeedback:
     delay: float = 0.020
 
     def __post_init__(self):
-        idx = [muscle_index(m) for m in self.muscles]
-        if len(set(idx)) != len(idx) or not idx:
-            raise ValueError(f"force.muscles must name distinct muscles, got {list(self.muscles)}")
+        muscle_indices(self.muscles, self.name)
         if not 0.0 <= float(self.delay) <= 0.1:
             raise ValueError(f"force.delay must be in [0, 0.1] s, got {self.delay!r}")
 
     def _index(self) -> tuple[int, ...]:
-        return tuple(muscle_index(m) for m in self.muscles)
+        return muscle_indices(self.muscles, self.name)
 
     @property
     def params(self) -> tuple[Param, ...]:
@@ -74,9 +72,9 @@ class ForceFeedback:
 
     def step(self, p, state, sensors, env, tables=None):
         """Drive u (2, 9): kf_m F̃_m(t − Δt) on the loaded legs; τ = 0."""
-        dt = sensors.f_se.dtype
+        dt, idx = sensors.f_se.dtype, self._index()
         state, f_del = dl.step(state, self._force(sensors, env))
-        gain = jnp.stack([jnp.reshape(p[f"kf_stance_{ABBREV[j]}"], ()) for j in self._index()])
+        gain = jnp.stack([jnp.reshape(p[f"kf_stance_{ABBREV[j]}"], ()) for j in idx])
         add = jnp.where(jnp.asarray(sensors.contact, bool)[:, None], gain.astype(dt) * f_del, 0.0)
-        u = jnp.zeros((2, 9), dt).at[:, jnp.asarray(self._index())].add(add.astype(dt))
+        u = jnp.zeros((2, 9), dt).at[:, jnp.asarray(idx)].add(add.astype(dt))
         return state, Drive(u=u, tau=jnp.zeros((2, 3), dt))

@@ -46,6 +46,15 @@ def muscle_index(name: str) -> int:
                      f"{', '.join(MUSCLE_NAMES)})")
 
 
+def muscle_indices(names, part: str) -> tuple[int, ...]:
+    """Indices of a part's ``muscles`` option: at least one, all distinct (ValueError, one line,
+    naming ``part``, otherwise)."""
+    idx = tuple(muscle_index(m) for m in names)
+    if len(set(idx)) != len(idx) or not idx:
+        raise ValueError(f"{part}.muscles must name distinct muscles, got {list(names)}")
+    return idx
+
+
 @dataclass(frozen=True)
 class PreStim:
     """Per-muscle, per-phase constant excitations (module docstring).
@@ -57,12 +66,10 @@ class PreStim:
     muscles: tuple = ("TA",)
 
     def __post_init__(self):
-        idx = [muscle_index(m) for m in self.muscles]
-        if len(set(idx)) != len(idx) or not idx:
-            raise ValueError(f"prestim.muscles must name distinct muscles, got {list(self.muscles)}")
+        muscle_indices(self.muscles, self.name)
 
     def _abbrevs(self) -> tuple[str, ...]:
-        return tuple(ABBREV[muscle_index(m)] for m in self.muscles)
+        return tuple(ABBREV[j] for j in muscle_indices(self.muscles, self.name))
 
     @property
     def params(self) -> tuple[Param, ...]:
