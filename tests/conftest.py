@@ -25,6 +25,18 @@ _CACHE = os.environ["JAXGAIT_TEST_JIT_CACHE"]
 os.environ["JAX_COMPILATION_CACHE_DIR"] = _CACHE
 os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.5"
 
+#: The suite is compile-bound (docs/simulation.md, "Test cost"), so its XLA CPU programs are
+#: built with LLVM's backend optimisation off, as a debug build of a C project's tests would be:
+#: 10 min 57 s -> 8 min 49 s for ``pytest -n 2 tests`` on a 2-core AMD EPYC (2026-12-22). The
+#: HLO and XLA's own passes are unchanged; the float32 round-off moves (a 0.5 s rollout of the
+#: default controller: costs within 1e-5 relative of the optimised build), which every
+#: tolerance of the suite absorbs (the whole suite passes both ways). ``disable_expensive_passes``
+#: alone changes no bit and adds a little. ``JAXGAIT_TEST_FULL_OPT=1`` runs the suite with the
+#: optimised build that users get. Subprocess tests append their own flags to these.
+TEST_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+if _OWNER and os.environ.get("JAXGAIT_TEST_FULL_OPT") != "1":
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
+
 
 def pytest_unconfigure(config):
     """The owner removes the cache when the whole run ends (workers leave it to the owner)."""

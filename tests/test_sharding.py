@@ -46,8 +46,9 @@ SCRIPT = textwrap.dedent(r"""
 
 
 def _run(code, *args, devices=4, timeout=600):
-    env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}",
-               JAX_PLATFORMS="cpu")
+    # the session's flags (conftest.TEST_XLA_FLAGS) and the host device count
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={devices}"
+    env = dict(os.environ, XLA_FLAGS=flags.strip(), JAX_PLATFORMS="cpu")
     r = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True,
                        text=True, env=env, timeout=timeout)
     assert r.returncode == 0, r.stderr[-3000:]
