@@ -472,9 +472,10 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
     }
     result = write_outputs(out, sim, cfg, best_s, hist, summary, result)
     paper_txt = "n/a" if paper_cost is None else f"{paper_cost:.6g}"
-    resim = "n/a" if metrics["cost_robust"] is None else f"{metrics['cost_robust']:.6g}"
-    print(f"search's best cost {best_cost:.6g} (re-simulated alone: {resim}; paper's s: "
-          f"{paper_txt}; robust costs); "
+    fmt = lambda c: "n/a" if c is None else f"{c:.6g}"  # noqa: E731
+    print(f"search's best cost {best_cost:.6g} (re-simulated alone: cost_robust "
+          f"{fmt(metrics['cost_robust'])}, cost_nominal {fmt(metrics['cost_nominal'])}; "
+          f"paper's s: {paper_txt}; robust costs); "
           f"s = [{' '.join(f'{x:.3g}' for x in best_s)}]; results in {out}")
     return 0
 
