@@ -648,21 +648,14 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if not cfg.out:
         raise ConfigError("out must be a directory path")
     try:
-        cp = cfg.cost_params()
         cfg.muscle_params()
         cfg.contact_params()
     except (TypeError, ValueError) as e:
         raise ConfigError(f"bad cost/muscle/contact parameters: {e}") from None
-    for name in ("lam1", "lam2", "lam_fall", "lam_reserve", "lam_speed", "lam_effort", "lam_grf",
-                 "lam_limit", "lam_stride"):
-        if not getattr(cp, name) >= 0:
-            raise ConfigError(f"cost.{name} must be >= 0, got {getattr(cp, name)}")
-    if not 0 < cp.stride_min < cp.stride_max:
-        raise ConfigError(f"cost.stride_min ({cp.stride_min}) must be > 0 and below "
-                          f"cost.stride_max ({cp.stride_max})")
-    for name in ("alpha", "limit_scale_nm"):
-        if not getattr(cp, name) > 0:
-            raise ConfigError(f"cost.{name} must be > 0, got {getattr(cp, name)}")
-    if not cp.y_down < cp.y_up:
-        raise ConfigError(f"cost.y_down ({cp.y_down}) must be below cost.y_up ({cp.y_up})")
+    try:                                          # CostParams.check: weights, α, bands
+        cfg.cost_params().check()
+    except TypeError as e:
+        raise ConfigError(f"bad cost/muscle/contact parameters: {e}") from None
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
     return cfg

@@ -587,6 +587,23 @@ class CostParams:
     stride_min: float = 0.84
     stride_max: float = 1.14
 
+    def check(self) -> "CostParams":
+        """Self, or a ValueError (one line) naming the first weight or constant out of range:
+        every weight λ ≥ 0, α and the torque scale > 0, y_o^d < y_o^u, 0 < stride_min < stride_max."""
+        for name in ("lam1", "lam2", "lam_fall", "lam_reserve", "lam_speed", "lam_effort",
+                     "lam_grf", "lam_limit", "lam_stride"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"cost.{name} must be >= 0, got {getattr(self, name)}")
+        if not 0 < self.stride_min < self.stride_max:
+            raise ValueError(f"cost.stride_min ({self.stride_min}) must be > 0 and below "
+                             f"cost.stride_max ({self.stride_max})")
+        for name in ("alpha", "limit_scale_nm"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"cost.{name} must be > 0, got {getattr(self, name)}")
+        if not self.y_down < self.y_up:
+            raise ValueError(f"cost.y_down ({self.y_down}) must be below cost.y_up ({self.y_up})")
+        return self
+
 
 @dataclass(frozen=True)
 class SimParams:

@@ -41,3 +41,20 @@ def test_stride_band_charges_only_strides_outside_the_band():
 def test_bad_stride_band_is_refused(cost_table, needle):
     with pytest.raises(jconfig.ConfigError, match=needle):
         jconfig.validate(jconfig.build_config(file_values={"cost": cost_table}))
+
+
+@pytest.mark.parametrize("changes, needle", [({"lam_grf": -1.0}, "cost.lam_grf"),
+                                             ({"lam1": float("nan")}, "cost.lam1"),
+                                             ({"alpha": 0.0}, "cost.alpha"),
+                                             ({"y_down": 0.2}, "cost.y_down"),
+                                             ({"stride_min": 0.0}, "cost.stride_min")])
+def test_cost_params_check_names_the_bad_field_and_the_config_refuses_it(changes, needle):
+    """CostParams.check is where the cost's ranges live (weights >= 0, alpha > 0, y_d < y_u, a
+    positive stride band); the config's validation raises its one-line message, and the
+    defaults and the default run's cost pass."""
+    assert CostParams().check() == CostParams()
+    assert CostParams(**jconfig.REFLEX_ROBUST_COST).check().lam_grf == 50.0
+    with pytest.raises(ValueError, match=needle):
+        CostParams(**changes).check()
+    with pytest.raises(jconfig.ConfigError, match=needle):
+        jconfig.build_config(file_values={"cost": changes})
