@@ -62,13 +62,13 @@ def main(argv=None) -> int:
     if "force" in cfg.controller_spec().parts:
         print("force_feedback_probe: error: the run already has a force part", file=sys.stderr)
         return 2
+    contact = dict(cfg.contact, **({"normal_law": a.law} if a.law else {}))
     rows = []
     for kf in kfs:
         c = dict(cfg.controller)
         c["parts"] = list(c["parts"]) + ["force"]
         c["options"] = {**dict(c.get("options", {})), "force": {"muscles": [m]}}
         c["values"] = {**dict(c.get("values", {})), f"kf_stance_{m}": kf}
-        contact = dict(cfg.contact, **({"normal_law": a.law} if a.law else {}))
         sim = build_simulator(dataclasses.replace(cfg, controller=c, contact=contact),
                               t_final=a.seconds)
         summary = recorded_rollout(sim, genome[None])

@@ -9,15 +9,12 @@
 set -u
 out=$1
 la=${2:-270}; lb=${3:-270}; gens=${4:-40}
-. "$(dirname "$0")/gpu_steps.sh"             # gpu.txt, $log, step()
+. "$(dirname "$0")/gpu_steps.sh"             # gpu.txt, $log, step(), keep()
 run() {  # run NAME LIMIT INIT_FROM CONFIG
   local name=$1 limit=$2 init=$3 config=$4
   step "$name" "$limit" python -m jaxgait.train --config "experiments/configs/$config" \
     --init-from "$init" --generations "$gens" --out "/tmp/3o_$name" --no-progress
-  mkdir -p "$out/$name"
-  for f in checkpoint.npz metrics.json cost_history.csv result.json; do
-    cp "/tmp/3o_$name/$f" "$out/$name/" 2>/dev/null
-  done
+  keep "/tmp/3o_$name" "$out/$name"
 }
 run A "$la" experiments/results/cpu_reflex_seed3_3k reflex_gpu_3o_hc.toml
 run B "$lb" experiments/results/cpu_reflex_axes_hc reflex_gpu_3o_hc_initial.toml

@@ -8,11 +8,9 @@
 set -u
 out=$1
 limit=${2:-480}; gens=${3:-80}; init=${4:-}
-. "$(dirname "$0")/gpu_steps.sh"             # gpu.txt, $log, step()
+. "$(dirname "$0")/gpu_steps.sh"             # gpu.txt, $log, step(), keep()
 step bare 90 python experiments/gpu_bare_step.py 4096
 step r0 "$limit" python -m jaxgait.train --config experiments/configs/reflex_gpu_r0.toml \
   --generations "$gens" --out /tmp/r0 --no-progress ${init:+--init-from "$init"}
-for f in checkpoint.npz metrics.json cost_history.csv result.json; do
-  cp "/tmp/r0/$f" "$out/" 2>/dev/null
-done
+keep /tmp/r0 "$out"
 grep -v -i warp "$log" | grep "==\|per generation\|best\|Error\|population\|steps/s" | cut -c1-300 | tail -30

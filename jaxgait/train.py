@@ -471,11 +471,11 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
         },
     }
     result = write_outputs(out, sim, cfg, best_s, hist, summary, result)
-    paper_txt = "n/a" if paper_cost is None else f"{paper_cost:.6g}"
-    fmt = lambda c: "n/a" if c is None else f"{c:.6g}"  # noqa: E731
+    def fmt(c):
+        return "n/a" if c is None else f"{c:.6g}"
     print(f"search's best cost {best_cost:.6g} (re-simulated alone: cost_robust "
           f"{fmt(metrics['cost_robust'])}, cost_nominal {fmt(metrics['cost_nominal'])}; "
-          f"paper's s: {paper_txt}; robust costs); "
+          f"paper's s: {fmt(paper_cost)}; robust costs); "
           f"s = [{' '.join(f'{x:.3g}' for x in best_s)}]; results in {out}")
     return 0
 
