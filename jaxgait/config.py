@@ -139,6 +139,11 @@ class TrainConfig:
     #: [GC06]'s value, and :func:`build_config` fills in every field it is not given, so a saved
     #: run keeps them all). Saved runs without the table get params.LEGACY_CONTACT.
     contact: dict = field(default_factory=lambda: dataclasses.asdict(ContactParams()))
+    # Selection of the result (jaxgait.selection): the select_candidates best of the archive of
+    # each generation's best individual, re-simulated over select_seconds (0: off, the search's
+    # best-ever individual is the result)
+    select_seconds: float = 0.0
+    select_candidates: int = 16
     # Refinement
     refine_steps: int = 0
     refine_lr: float = 0.05
@@ -343,9 +348,10 @@ _CONTACT_FIELDS = {f.name for f in dataclasses.fields(ContactParams)}
 _TABLES = {"cost": _COST_FIELDS, "controller": _CTRL_FIELDS, "muscle": _MUSCLE_FIELDS, "sim": _SIM_FIELDS,
            "contact": _CONTACT_FIELDS}
 
-_INT = {"population", "generations", "seed", "elite", "tournament", "refine_steps", "robust_samples"}
+_INT = {"population", "generations", "seed", "elite", "tournament", "refine_steps", "robust_samples",
+        "select_candidates"}
 _FLOAT = {"crossover_rate", "sbx_eta", "blx_alpha", "mutation_sigma", "mutation_rate", "t_final",
-          "dt", "refine_lr", "refine_clip", "cma_sigma"}
+          "dt", "refine_lr", "refine_clip", "cma_sigma", "select_seconds"}
 _BOOL = {"init_paper_s", "init_default", "progress"}
 
 
@@ -468,7 +474,8 @@ def build_config(*, preset: str | None = None, file_values: dict | None = None,
 #: :class:`jaxgait.params.SimParams` that TrainConfig holds at top level (also under ``[sim]``).
 GA_TABLE_FIELDS = ("optimizer", "population", "generations", "seed", "elite", "tournament",
                    "crossover", "crossover_rate", "sbx_eta", "blx_alpha", "mutation_sigma",
-                   "mutation_rate", "cma_sigma", "init_default", "init_paper_s", "lo", "hi")
+                   "mutation_rate", "cma_sigma", "init_default", "init_paper_s", "lo", "hi",
+                   "select_seconds", "select_candidates")
 SIM_TOP_FIELDS = ("dt", "t_final", "robust_samples")
 
 
@@ -639,6 +646,10 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         cfg.ga_params()
     except (TypeError, ValueError) as e:
         raise ConfigError(str(e).replace("GAParams.", "ga.")) from None
+    if not (math.isfinite(cfg.select_seconds) and cfg.select_seconds >= 0):
+        raise ConfigError(f"select_seconds must be >= 0 (0: no selection), got {cfg.select_seconds}")
+    if not 1 <= cfg.select_candidates <= 4096:
+        raise ConfigError(f"select_candidates must be in 1..4096, got {cfg.select_candidates}")
     if cfg.refine_steps < 0:
         raise ConfigError(f"refine_steps must be >= 0, got {cfg.refine_steps}")
     if not (cfg.refine_lr > 0 and cfg.refine_clip > 0):

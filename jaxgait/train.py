@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from . import io as jio
-from . import optimizers
+from . import optimizers, selection
 from .config import PAPER_S, PRESETS, ConfigError, TrainConfig, build_config, load_config_file
 from .evaluate import (DataError, UsageError, _Parser, build_simulator, load_gait_data,
                        read_result, recorded_rollout, run_metrics, write_model_xml,
@@ -51,13 +51,15 @@ OUTPUTS = (CHECKPOINT, RESULT, "metrics.json", "cost_history.csv", "fig3_cost.pn
            "fig4_activations.png", "fig5_stick.png", "trajectory.sto", "grf.mot", "model.xml",
            "gait.gif")
 #: Config keys a --resume may change (they do not affect the GA trajectory already computed).
-RESUME_MUTABLE = ("generations", "refine_steps", "progress", "devices", "out")
+RESUME_MUTABLE = ("generations", "refine_steps", "progress", "devices", "out", "select_seconds",
+                  "select_candidates")
 HISTORY_KEYS = ("best", "mean", "best_ever")
 
 #: Command-line flag -> TrainConfig field.
 _FLAG_FIELDS = {"optimizer": "optimizer", "muscles": "muscles", "feedforward": "feedforward", "population": "population", "generations": "generations", "seed": "seed",
                 "t_final": "t_final", "data": "data", "out": "out",
-                "refine_steps": "refine_steps", "devices": "devices"}
+                "refine_steps": "refine_steps", "devices": "devices",
+                "select_seconds": "select_seconds"}
 
 
 # --------------------------------------------------------------------------------------------
@@ -83,6 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-final", dest="t_final", type=float, default=None, help="horizon t_f (s)")
     p.add_argument("--data", metavar="FILE", default=None, help="gait data (default: embedded)")
     p.add_argument("--out", metavar="DIR", default=None, help="output directory (runs/latest)")
+    p.add_argument("--select-seconds", dest="select_seconds", type=float, default=None, metavar="S",
+                   help="choose the result among the best of each generation by the cost of an "
+                        "S-second rollout (0: off; default: the preset's)")
     p.add_argument("--refine-steps", dest="refine_steps", type=int, default=None)
     p.add_argument("--devices", type=int, default=None, help="devices to use (default: all)")
     p.add_argument("--init-from", dest="init_from", metavar="DIR", default=None,
@@ -205,15 +210,32 @@ def initial_state(cfg: TrainConfig, params, ckpt):
         state = opt.state_from_arrays({k[len("ga_"):]: v for k, v in arrays.items()
                                        if k.startswith("ga_")})
         hist = {k: [float(x) for x in arrays[f"hist_{k}"]] for k in HISTORY_KEYS}
+        hist["archive"] = _archive_from_arrays(arrays)
         return state, hist, int(state.generation)
     x0 = cfg.start_genome()
     x0 = None if x0 is None else np.asarray(x0, np.float32)
-    return opt.init(cfg.seed, params, x0), {k: [] for k in HISTORY_KEYS}, 0
+    hist = {k: [] for k in HISTORY_KEYS}
+    hist["archive"] = selection.empty_archive()
+    return opt.init(cfg.seed, params, x0), hist, 0
+
+
+def _archive_from_arrays(arrays: dict) -> dict:
+    """The archive of each generation's best (:mod:`jaxgait.selection`) from a checkpoint's
+    arrays; empty for a checkpoint written before the archive existed."""
+    if "archive_f" not in arrays:
+        return selection.empty_archive()
+    return {"x": [list(map(float, r)) for r in arrays["archive_x"]],
+            "f": [float(v) for v in arrays["archive_f"]],
+            "generation": [int(g) for g in arrays["archive_generation"]]}
 
 
 def save_ga_checkpoint(out: Path, state, hist: dict, cfg: TrainConfig, n_devices: int) -> None:
     arrays = {f"ga_{k}": v for k, v in optimizers.get(cfg.optimizer).state_to_arrays(state).items()}
-    arrays.update({f"hist_{k}": np.asarray(v, np.float64) for k, v in hist.items()})
+    arrays.update({f"hist_{k}": np.asarray(hist[k], np.float64) for k in HISTORY_KEYS})
+    arch = hist["archive"]
+    arrays.update({"archive_x": np.asarray(arch["x"], np.float64).reshape(len(arch["f"]), -1),
+                   "archive_f": np.asarray(arch["f"], np.float64),
+                   "archive_generation": np.asarray(arch["generation"], np.int64)})
     jio.save_checkpoint(out / CHECKPOINT, arrays,
                         {"config": cfg.to_dict(), "generation": int(state.generation),
                          "devices": n_devices, "versions": jio.versions()})
@@ -290,6 +312,8 @@ def run_ga(sim, cfg: TrainConfig, params, state, hist: dict, out: Path, n_device
             dt = time.perf_counter() - t0
             for k in HISTORY_KEYS:
                 hist[k].append(row[k])
+            hist["archive"] = selection.archive_append(hist["archive"], state.population,
+                                                       state.fitness, int(state.generation))
             if writer:
                 save_ga_checkpoint(out, state, hist, cfg, n_devices)
             timing["seconds"].append(dt)
@@ -385,6 +409,29 @@ def write_outputs(out: Path, sim, cfg: TrainConfig, best_s: np.ndarray, hist: di
     return result
 
 
+def maybe_select(cfg: TrainConfig, gait, archive: dict, best_s, best_cost: float,
+                 generation: int) -> tuple[np.ndarray, float, dict | None]:
+    """The result chosen among the archive's best by a ``select_seconds`` rollout
+    (:mod:`jaxgait.selection`; off when 0): (genome, its search cost, record or None)."""
+    if cfg.select_seconds <= 0:
+        return np.asarray(best_s), float(best_cost), None
+    X, f, g = selection.candidates(archive, cfg.select_candidates,
+                                   extra=[(best_s, best_cost, generation)])
+    if len(f) == 0:                                   # nothing finite was ever found
+        return np.asarray(best_s), float(best_cost), None
+    sim_v = build_simulator(cfg, gait, t_final=cfg.select_seconds)
+    t0 = time.perf_counter()
+    k, info = selection.choose(X, f, g, selection.validate(sim_v, X), cfg.select_seconds)
+    info["wall_s"] = time.perf_counter() - t0
+    row = info["candidates"][k]
+    print(f"{PROG}: selection over {cfg.select_seconds:g} s of the {len(f)} best of the archive: "
+          f"generation {row['generation']}'s best (search cost {row['search_cost']:.6g}, "
+          f"{'falls at ' + format(row['fall_time_s'], '.2f') + ' s' if row['fallen'] else 'no fall'}; "
+          f"{sum(not r['fallen'] for r in info['candidates'])} of {len(f)} walk the "
+          f"{cfg.select_seconds:g} s) in {info['wall_s']:.0f} s", file=sys.stderr)
+    return X[k], float(f[k]), info
+
+
 def maybe_refine(sim, cfg: TrainConfig, best_s, best_cost) -> tuple[np.ndarray, float, dict | None]:
     """Adam refinement of the GA best (if refine_steps > 0); keeps the better of the two."""
     if cfg.refine_steps <= 0:
@@ -428,7 +475,9 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
 
     ga_best_s = np.asarray(state.best_x, np.float64)
     ga_best_cost = float(state.best_fitness)
-    best_s, best_cost, refine_info = maybe_refine(sim, cfg, ga_best_s, ga_best_cost)
+    chosen_s, chosen_cost, select_info = maybe_select(cfg, gait, hist["archive"], ga_best_s,
+                                                      ga_best_cost, int(state.generation))
+    best_s, best_cost, refine_info = maybe_refine(sim, cfg, chosen_s, chosen_cost)
     summary, metrics, paper_metrics = rollout_best_and_paper(sim, best_s, cfg.paper_genome())
     paper_cost = None if paper_metrics is None else paper_metrics["cost_robust"]
     secs = timing["seconds"]
@@ -442,6 +491,7 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
         "cost_nominal": metrics["cost_nominal"],
         "ga_best_s": ga_best_s.tolist(),
         "ga_best_cost": ga_best_cost,
+        "selection": select_info,
         "refine": refine_info,
         "paper_s": list(PAPER_S),
         "paper_cost": paper_cost,
@@ -451,7 +501,7 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
         "metrics": metrics,
         "generations_done": int(state.generation),
         "evaluations": int(state.generation) * cfg.population,
-        "cost_history": hist,
+        "cost_history": {k: hist[k] for k in HISTORY_KEYS},
         "l_dist_m": sim.l_dist,
         "t_final_s": sim.t_final,
         "data_speed_mps": float(sim.gait.speed),

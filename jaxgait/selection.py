@@ -1,0 +1,91 @@
+"""The run's result chosen on a longer horizon than the search's (an extension, not in [KJ]).
+
+The search ranks a genome by its cost over one horizon t_f (5 s by default). A gait that walks
+t_f may fall soon after it, and which one does is decided by float32 round-off: the rollout is
+chaotic (docs/results.md §0.5). So ``train`` keeps an archive of the best individual of every
+generation, (x_g, C_g) for g = 1..G, and at the end, with ``select_seconds`` = T_sel > 0:
+
+    candidates  K = the ``select_candidates`` archive entries of lowest C_g (finite, distinct)
+    choice      k* = argmin_k C_T(x_k),   C_T the same cost (:mod:`jaxgait.cost`, robust over
+                the config's samples) of one rollout over T_sel instead of t_f
+
+All candidates are simulated in one batch (:meth:`Simulator.evaluate`, with the early exit).
+This is model selection on a held-out horizon, as in SCONE's practice of re-evaluating the best
+of several optimisations before reporting one; it adds K · T_sel simulated seconds to the
+search's λ · G · t_f (with the defaults 16 × 20 s against 32 × 40 × 5 s: 5 %).
+
+Shapes: D genes, G generations, K candidates.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def archive_append(archive: dict, population, fitness, generation: int) -> dict:
+    """The archive with the best of one told generation appended.
+
+    archive: {"x": list of (D,), "f": list of float, "generation": list of int};
+    population (P, D), fitness (P,) as the optimiser's state holds them after ``tell``
+    (+inf for invalid or non-finite). A generation with no finite fitness adds nothing.
+    """
+    f = np.asarray(fitness, np.float64)
+    if not np.isfinite(f).any():
+        return archive
+    i = int(np.nanargmin(np.where(np.isfinite(f), f, np.inf)))
+    return {"x": archive["x"] + [np.asarray(population, np.float64)[i].tolist()],
+            "f": archive["f"] + [float(f[i])],
+            "generation": archive["generation"] + [int(generation)]}
+
+
+def empty_archive() -> dict:
+    return {"x": [], "f": [], "generation": []}
+
+
+def candidates(archive: dict, k: int, extra=()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The k archive entries of lowest search cost, distinct genomes only, best first:
+    (X (≤k, D), C (≤k,), generation (≤k,)). ``extra``: (x, f, generation) triples offered too
+    (the search's best-ever individual, which is in the archive unless a checkpoint predates it)."""
+    xs = [np.asarray(x, np.float64) for x in archive["x"]] + [np.asarray(e[0], np.float64) for e in extra]
+    fs = list(archive["f"]) + [float(e[1]) for e in extra]
+    gs = list(archive["generation"]) + [int(e[2]) for e in extra]
+    chosen: list[int] = []
+    for i in np.argsort(np.asarray(fs, np.float64), kind="stable"):
+        if len(chosen) == k:
+            break
+        if not np.isfinite(fs[i]) or any(np.array_equal(xs[i], xs[j]) for j in chosen):
+            continue
+        chosen.append(int(i))
+    if not chosen:
+        return np.zeros((0, 0)), np.zeros(0), np.zeros(0, int)
+    return (np.stack([xs[i] for i in chosen]), np.asarray([fs[i] for i in chosen]),
+            np.asarray([gs[i] for i in chosen], int))
+
+
+def validate(sim, X: np.ndarray) -> dict:
+    """Costs C_T (K,) over ``sim``'s horizon (:meth:`Simulator.cost`: robust over its samples,
+    with the early exit) and the nominal rollouts' fall times (K,) (T_sel where none) of the
+    candidates X (K, D), in one batch each."""
+    import jax.numpy as jnp
+
+    from .cost import cost
+    s = jnp.asarray(X, jnp.float32)
+    out = sim.evaluate(s)
+    if sim.sim_params.robust_samples <= 1:            # the cost is this rollout's
+        c = np.asarray(cost(out, sim.l_dist, sim.cost_params), np.float64)
+    else:
+        c = np.asarray(sim.cost(s), np.float64)
+    fallen = np.asarray(out.fallen, bool)
+    t = np.where(fallen, np.asarray(out.fall_time, np.float64), sim.t_final)
+    return {"cost": c, "fall_time_s": t, "fallen": fallen}
+
+
+def choose(X, search_cost, generation, validation: dict, seconds: float) -> tuple[int, dict]:
+    """(k*, the record written to result.json["selection"]): the candidate of lowest C_T, ties
+    to the better search cost (candidates come best first)."""
+    c = np.asarray(validation["cost"], np.float64)
+    k = int(np.argmin(np.where(np.isfinite(c), c, np.inf)))
+    rows = [{"generation": int(g), "search_cost": float(f), "cost": float(ci),
+             "fall_time_s": float(t), "fallen": bool(fl)}
+            for g, f, ci, t, fl in zip(generation, search_cost, c, validation["fall_time_s"],
+                                       validation["fallen"])]
+    return k, {"seconds": float(seconds), "candidates": rows, "chosen": k}
