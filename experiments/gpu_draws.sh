@@ -1,42 +1,52 @@
 #!/usr/bin/env bash
-# Independent draws of two searches, with the selection stage (jaxgait.selection, 16 candidates
-# over 20 s), on one device machine in one call, each result re-simulated for 30 s:
-#   - NCPU draws of the default command (seeds 0..NCPU-1) at once on the machine's CPU cores,
-#     2 cores each (JAX on the CPU): how often the default run walks, on a CPU other than ours;
-#   - draws of experiments/configs/default_robust3.toml on the GPU (seeds 0, 1, ...), one after
-#     another until the time limit is near.
-# Usage: bash experiments/gpu_draws.sh OUT [LIMIT (s)] [NCPU]
+# Independent draws of the default search's variants on one device machine in one call, each
+# result re-simulated for 30 s (eval30.json):
+#   - NCPU draws of `train --config CPU_CONFIG` (seeds 0..NCPU-1) at once on the machine's CPU
+#     cores, 2 cores each (JAX on the CPU): how often a variant walks, on a CPU other than ours;
+#   - GPU draws, one after another (seeds 0, 1, ...) until the time limit is near, of GPU_MODE:
+#       robust3   train --config experiments/configs/default_robust3.toml --select-seconds 20
+#       twostage  the default run with --select-seconds 10, then
+#                 experiments/configs/default_stage2_10s.toml --init-from it
+# Usage: bash experiments/gpu_draws.sh OUT [LIMIT (s)] [NCPU] [CPU_CONFIG] [GPU_MODE]
+#   (CPU_CONFIG "-": the default command with --select-seconds 20)
 # OUT gets gpu.txt, log.txt and draws.tgz (each draw's result.json, metrics.json,
-# cost_history.csv, eval30.json and log; no figures or trajectories).
+# cost_history.csv, eval30.json and log; no figures, trajectories or checkpoints).
 set -u
 out=$1
-limit=${2:-540}; ncpu=${3:-6}
+limit=${2:-540}; ncpu=${3:-6}; cpu_config=${4:--}; gpu_mode=${5:-robust3}
 . "$(dirname "$0")/gpu_steps.sh"             # gpu.txt, $log, step(), keep()
 work=/tmp/draws
 mkdir -p "$work"
 t_end=$((SECONDS + limit))
 draw() {  # draw NAME SECONDS EVAL_ARGS TRAIN_ARGS...: train, then a 30 s evaluate of the result
   local name=$1 secs=$2 eargs=$3; shift 3
-  timeout "$secs" sh -c "python -m jaxgait.train $* --select-seconds 20 --out $work/$name --no-progress \
+  timeout "$secs" sh -c "python -m jaxgait.train $* --out $work/$name --no-progress \
     && python -m jaxgait.evaluate $work/$name --seconds 30 $eargs > $work/$name/eval30.json" \
-    > "$work/$name.log" 2>&1
+    >> "$work/$name.log" 2>&1
   echo "== $name: rc=$?" >> "$log"
 }
+if [ "$cpu_config" = - ]; then cpu_args="--select-seconds 20"; else cpu_args="--config $cpu_config"; fi
 python experiments/gpu_bare_step.py 64 >> "$log" 2>&1    # the GPU's bare rate at the CPU batch
 for k in $(seq 0 $((ncpu - 1))); do
   c0=$((2 + 2 * k))
   JAX_PLATFORMS=cpu taskset -c "$c0,$((c0 + 1))" bash -c "$(declare -f draw); log=$log work=$work; \
-    draw cpu$k $((limit - 15)) '' --seed $k" &
+    draw cpu$k $((limit - 15)) '' $cpu_args --seed $k" &
 done
 k=0
 while [ $((t_end - SECONDS)) -gt 150 ]; do
-  draw gpu$k $((t_end - SECONDS)) "--replicas 8" --config experiments/configs/default_robust3.toml --seed $k
+  case $gpu_mode in
+    robust3) draw gpu$k $((t_end - SECONDS)) "--replicas 8" \
+               --config experiments/configs/default_robust3.toml --select-seconds 20 --seed $k ;;
+    twostage) draw gpu${k}a $((t_end - SECONDS)) "" --select-seconds 10 --seed $k
+              draw gpu${k}b $((t_end - SECONDS)) "--replicas 8" \
+                --config experiments/configs/default_stage2_10s.toml --init-from $work/gpu${k}a --seed $k ;;
+  esac
   k=$((k + 1))
 done
 wait
 tar czf "$out/draws.tgz" -C "$work" --exclude='*.sto' --exclude='*.mot' --exclude='*.png' \
   --exclude='model.xml' --exclude='checkpoint.npz' .
 grep -v -i warp "$log" | tail -30
-for f in "$work"/*/eval30.json; do
-  python -c "import json,sys; d=json.load(open('$f')); print('$f', d.get('fall_time_s'), d.get('mean_speed_mps'), (d.get('replicas') or {}).get('walked_full_horizon'))"  2>/dev/null
+for f in "$work"/*/eval30.json; do   # fall time (None: none), speed, replicas that walk 30 s
+  python -c "import json; d=json.load(open('$f')); print('$f', d.get('fall_time_s'), d.get('mean_speed_mps'), (d.get('replicas') or {}).get('walked_full_horizon'))" 2>/dev/null
 done

@@ -53,6 +53,8 @@ def run_bad(capsys, tmp_path, argv, main=jtrain.main):
     (["--population", "abc"], "population"),
     (["--refine-steps", "-1"], "refine_steps"),
     (["--feedforward", "window"], "feedforward"),
+    (["--select-seconds", "-1"], "select_seconds"),
+    (["--select-seconds", "nan"], "select_seconds"),
 ])
 def test_bad_flags(capsys, tmp_path, argv, needle):
     out = tmp_path / "run"
@@ -624,3 +626,31 @@ def test_killed_run_resumes_identically(tiny_run, tmp_path, monkeypatch):
     assert set(ca) == set(cb)
     for k in ca:
         assert np.array_equal(ca[k], cb[k], equal_nan=True), k
+
+
+def test_archive_holds_each_generations_best_and_selection_picks_the_lowest_long_cost(tiny_run):
+    """The checkpoint's archive holds, per generation, an individual whose search cost is that
+    generation's best (cost_history.csv); the selection re-simulates the archive's best over
+    select_seconds and returns the candidate of lowest cost there, and each recorded cost is
+    that of a rollout over select_seconds (a batch-of-one re-simulation agrees to round-off)."""
+    import jax.numpy as jnp
+    arrays = jio.load_checkpoint(tiny_run / "checkpoint.npz").arrays
+    res = jio.read_json(tiny_run / "result.json")
+    assert res["selection"] is None                      # off unless asked for
+    arch = jtrain._archive_from_arrays(arrays)
+    assert arch["generation"] == [1, 2]
+    np.testing.assert_array_equal(np.float32(arch["f"]), np.float32(res["cost_history"]["best"]))
+    cfg = jconfig.build_config(preset="quick", overrides={**res["config"], "select_seconds": 0.6})
+    x, f, info = jtrain.maybe_select(cfg, None, arch, np.asarray(res["ga_best_s"]),
+                                     res["ga_best_cost"], 2)
+    rows = info["candidates"]
+    assert 1 <= len(rows) <= 3 and [r["search_cost"] for r in rows] == sorted(r["search_cost"] for r in rows)
+    k = int(np.argmin([r["cost"] for r in rows]))
+    assert info["chosen"] == k and f == rows[k]["search_cost"]
+    X = np.asarray([arch["x"][arch["generation"].index(r["generation"])] for r in rows])
+    np.testing.assert_array_equal(x, X[k])
+    # Simulator.cost over 0.6 s, the jitted search cost (not the summary's): the same numbers to
+    # the round-off of two programs (~1e-5 here; a fall near the horizon moves by whole steps)
+    again = np.asarray(jeval.build_simulator(cfg, t_final=0.6).cost(jnp.asarray(X, jnp.float32)))
+    np.testing.assert_allclose(again, [r["cost"] for r in rows], rtol=1e-3)
+    assert all(0 < r["fall_time_s"] <= 0.6 for r in rows)

@@ -1,0 +1,36 @@
+"""jaxgait.selection's bookkeeping: the archive keeps each generation's argmin, and the
+candidates are the k lowest finite search costs among distinct genomes, best first."""
+import numpy as np
+
+from jaxgait import selection
+
+
+def test_archive_appends_the_generations_argmin_and_skips_a_generation_with_nothing_finite():
+    a = selection.empty_archive()
+    pop = np.arange(12.0).reshape(4, 3)
+    a = selection.archive_append(a, pop, [3.0, np.inf, 1.5, np.nan], 1)
+    assert a["x"] == [[6.0, 7.0, 8.0]] and a["f"] == [1.5] and a["generation"] == [1]
+    a = selection.archive_append(a, pop, [np.inf, np.nan, np.inf, np.inf], 2)
+    assert a["generation"] == [1]
+
+
+def test_candidates_are_the_k_best_distinct_finite_genomes_best_first():
+    a = {"x": [[0.0], [1.0], [2.0], [1.0], [3.0]], "f": [5.0, 1.0, np.inf, 1.0, 2.0],
+         "generation": [1, 2, 3, 4, 5]}
+    X, f, g = selection.candidates(a, 3, extra=[([9.0], 0.5, 6)])
+    np.testing.assert_array_equal(X[:, 0], [9.0, 1.0, 3.0])       # the duplicate [1.0] once
+    np.testing.assert_array_equal(f, [0.5, 1.0, 2.0])
+    np.testing.assert_array_equal(g, [6, 2, 5])
+    X, f, g = selection.candidates(a, 10)
+    np.testing.assert_array_equal(g, [2, 5, 1])                    # the inf never
+    assert selection.candidates(selection.empty_archive(), 4)[1].size == 0
+
+
+def test_choice_is_the_lowest_validation_cost_ties_to_the_better_search_cost():
+    X = np.zeros((3, 1))
+    val = {"cost": np.array([4.0, 2.0, 2.0]), "fall_time_s": np.array([3.0, 20.0, 20.0]),
+           "fallen": np.array([True, False, False])}
+    k, info = selection.choose(X, [1.0, 2.0, 3.0], [7, 8, 9], val, 20.0)
+    assert k == 1 and info["chosen"] == 1 and info["candidates"][0]["fallen"]
+    val["cost"] = np.array([np.nan, 5.0, 6.0])
+    assert selection.choose(X, [1.0, 2.0, 3.0], [7, 8, 9], val, 20.0)[0] == 1
