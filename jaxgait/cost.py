@@ -8,6 +8,8 @@
                                 (after SCONE's gait objective; all 0 in the paper's presets)
       + λ_s [max(T̂ - T_max, 0)² + max(T_min - T̂, 0)²]
                                 (stride-time band, T̂ = t_fall / strides; 0 in every preset)
+      + λ_d mean_k |W (z_k - z_{k-1})|²
+                                (stride-to-stride drift at right heel strikes; 0 in every preset)
 
 with l_dist = v_data t_f. y_o^u and y_o^d are taken relative to the initial trunk COM height.
 The barrier is a time average ([not in paper]: the paper does not say whether it is taken at t_f;
@@ -48,6 +50,8 @@ def cost(summary: Summary, l_dist, cp: CostParams = CostParams()):
              + cp.lam_limit * summary.limit_sq)
     if cp.lam_stride:
         c = c + cp.lam_stride * stride_band(summary, cp)
+    if cp.lam_drift:
+        c = c + cp.lam_drift * summary.drift
     bad = ~jnp.isfinite(c) | summary.diverged
     return jnp.where(bad, WORST_COST, jnp.minimum(c, WORST_COST))
 

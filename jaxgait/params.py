@@ -586,12 +586,22 @@ class CostParams:
     lam_stride: float = 0.0
     stride_min: float = 0.84
     stride_max: float = 1.14
+    #: [not in paper, not in SCONE's objective] stride-to-stride drift, a measure of how far the
+    #: gait is from a limit cycle (a periodic gait returns to the same state at each heel strike,
+    #: the fixed point of its Poincaré map; a gait that is about to fall drifts away from it):
+    #: + λ_d mean_k |W (z_k - z_{k-1})|²  over consecutive right heel strikes after the first
+    #: drift_skip (k - 1 > drift_skip), with z the
+    #: stride state of :func:`jaxgait.simulation.stride_state` (forward speed, trunk pitch and
+    #: its rate, the six joint angles) and W its scales (DRIFT_SCALES). 0 (off) in every preset.
+    lam_drift: float = 0.0
+    #: Right heel strikes left out at the start (the transient from the initial state).
+    drift_skip: int = 2
 
     def check(self) -> "CostParams":
         """Self, or a ValueError (one line) naming the first weight or constant out of range:
         every weight λ ≥ 0, α and the torque scale > 0, y_o^d < y_o^u, 0 < stride_min < stride_max."""
         for name in ("lam1", "lam2", "lam_fall", "lam_reserve", "lam_speed", "lam_effort",
-                     "lam_grf", "lam_limit", "lam_stride"):
+                     "lam_grf", "lam_limit", "lam_stride", "lam_drift"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"cost.{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.stride_min < self.stride_max:
@@ -600,6 +610,8 @@ class CostParams:
         for name in ("alpha", "limit_scale_nm"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"cost.{name} must be > 0, got {getattr(self, name)}")
+        if not (self.drift_skip >= 0 and float(self.drift_skip).is_integer()):
+            raise ValueError(f"cost.drift_skip must be a whole number >= 0, got {self.drift_skip}")
         if not self.y_down < self.y_up:
             raise ValueError(f"cost.y_down ({self.y_down}) must be below cost.y_up ({self.y_up})")
         return self
@@ -766,6 +778,13 @@ class EventParams:
     min_swing: float = 0.2
     pitch_limit: float = 1.2
 
+
+#: Scales of the stride state z (CostParams.lam_drift) [numerical choice of this project]: the
+#: forward speed 0.1 m/s (the robustness test's ±10 % of ~1 m/s), the trunk pitch 0.05 rad (its
+#: pitch perturbation), the pitch rate 0.5 rad/s, the six joint angles 0.1 rad (~6°, about the
+#: RMS error of a good walker's joint angles against the data, docs/results.md §0). A change of
+#: one scale in one stride adds 1 to the drift.
+DRIFT_SCALES = (0.1, 0.05, 0.5) + (0.1,) * 6
 
 #: The paper's optimised scale vector s ([KJ] §3).
 PAPER_S: tuple[float, ...] = (4.0, 8.0, 2.57, 3.0, 0.69, 0.82, 6.71, 3.29, 4.67)

@@ -44,7 +44,7 @@ from .control.paper import THETA_DES
 from .controller import ControllerSpec, is_legacy, spec_from_legacy
 from .cost import barrier, cost as cost_fn
 from .muscles import ce_step, ce_velocity, equilibrium_l_ce  # noqa: F401  (re-exported)
-from .params import (DEFAULT_MUSCLES, GRAVITY, INITIAL_LOAD_SHARE, PAPER_S,  # noqa: F401
+from .params import (DEFAULT_MUSCLES, DRIFT_SCALES, GRAVITY, INITIAL_LOAD_SHARE, PAPER_S,  # noqa: F401
                      STANCE_LOAD_REG_N, ActivationParams, BodyParams, ContactParams, ControllerParams,
                      CostParams, EstimationParams, EventParams, JointLimitParams, MuscleParams,
                      SimParams, muscle_set)
@@ -77,6 +77,8 @@ class SimState:
     barrier_sum: jax.Array
     tau_sq: jax.Array      # (2,)  ∫ Σ_joints τ² dt of the reserve actuators and of the muscles (N²m²s)
     pen_sum: jax.Array     # (3,)  ∫ dt of: mean a³, Σ_feet GRF excess², Σ (τ_limit/100)²
+    z_strike: jax.Array    # (Z,)  stride state at the last right heel strike (Z = 0: drift term off)
+    drift: jax.Array       # (2,)  Σ |W Δz|² over the strides counted, and their number
     alive: jax.Array       # bool
     fallen: jax.Array      # bool
     diverged: jax.Array    # bool
@@ -314,8 +316,29 @@ def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, p
         anchor=anchor, t=state.t + st.dt, phase0=phase0, ctrl=ctrl_state, foot_on=on, t_off=t_off,
         heel_strikes=state.heel_strikes + strike.astype(jnp.int32),
         tau_sq=tau_sq, pen_sum=state.pen_sum + st.dt * pen,
+        **_drift_update(st, state, strike[0], qpos_new, qvel_new),
     )
     return _account(st, state, new, grf, st.dt) if account else (new, grf)
+
+
+def stride_state(qpos, qvel):
+    """z (9,): forward speed ẋ (m/s), trunk pitch θ and its rate θ̇, the six joint angles (rad):
+    the state a periodic gait returns to at each heel strike (CostParams.lam_drift)."""
+    return jnp.concatenate([qvel[0:1], qpos[2:3], qvel[2:3], qpos[3:9]])
+
+
+def _drift_update(st: Statics, state: SimState, strike_r, qpos, qvel) -> dict:
+    """z_strike, drift after a step: at a right heel strike k (counted from 1) with
+    k > drift_skip + 1, drift += (|W (z_k - z_{k-1})|², 1); z_strike = z_k. Nothing (the fields
+    unchanged, Z = 0) when the drift term is off."""
+    if not st.costp.lam_drift:
+        return {}
+    z = stride_state(qpos, qvel)
+    w = 1.0 / jnp.asarray(DRIFT_SCALES, z.dtype)
+    counted = strike_r & (state.heel_strikes[0] > st.costp.drift_skip)
+    d = jnp.sum((w * (z - state.z_strike)) ** 2)
+    inc = jnp.where(counted, jnp.stack([d, jnp.ones((), z.dtype)]), 0.0)
+    return {"z_strike": jnp.where(strike_r, z, state.z_strike), "drift": state.drift + inc}
 
 
 def _account(st: Statics, old: SimState, new: SimState, grf, h):
@@ -510,6 +533,8 @@ def initial_state(st: Statics, params: dict, tables: Tables, q0_legs, qd0_legs, 
         ctrl=(), foot_on=jnp.array([True, True]), t_off=jnp.zeros(2, dtype),
         heel_strikes=jnp.zeros(2, jnp.int32), y_init=com[1], x_init=com[0], y_min=com[1],
         y_max=com[1], barrier_sum=zero, tau_sq=jnp.zeros(2, dtype), pen_sum=jnp.zeros(3, dtype),
+        z_strike=jnp.zeros(len(DRIFT_SCALES) if st.costp.lam_drift else 0, dtype),
+        drift=jnp.zeros(2, dtype),
         alive=jnp.array(True), fallen=jnp.array(False), diverged=jnp.array(False),
         fall_time=jnp.asarray(st.sp.t_final, dtype),
     )
@@ -557,7 +582,8 @@ def _summarize(st: Statics, state: SimState, trajectory) -> Summary:
         muscle_rms=jnp.sqrt(state.tau_sq[1] / (6.0 * t_run)),
         mean_speed=(com[0] - state.x_init) / jnp.minimum(t_run, t_end),
         t_final=jnp.asarray(st.sp.t_final, com.dtype), effort=state.pen_sum[0] / t_run,
-        grf_excess=state.pen_sum[1] / t_run, limit_sq=state.pen_sum[2] / t_run, trajectory=trajectory,
+        grf_excess=state.pen_sum[1] / t_run, limit_sq=state.pen_sum[2] / t_run,
+        drift=state.drift[0] / jnp.maximum(state.drift[1], 1.0), trajectory=trajectory,
     )
 
 

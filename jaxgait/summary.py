@@ -31,6 +31,8 @@ class Summary:
       effort:       ()   time mean of the mean cubed activation (CostParams.lam_effort).
       grf_excess:   ()   time mean of Σ_feet max(F_y/(m g) - grf_max_bw, 0)² (CostParams.lam_grf).
       limit_sq:     ()   time mean of Σ_joints (τ_limit / CostParams.limit_scale_nm)² (CostParams.lam_limit).
+      drift:        ()   mean |W Δz|² between consecutive right heel strikes (CostParams.lam_drift;
+                         0 when the term is off or no stride was counted).
       trajectory:   dict of decimated arrays (time, qpos, act, grf, ...) or None.
     """
 
@@ -51,4 +53,5 @@ class Summary:
     effort: jax.Array
     grf_excess: jax.Array
     limit_sq: jax.Array
+    drift: jax.Array | float = 0.0
     trajectory: dict | None = field(default=None)
