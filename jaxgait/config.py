@@ -144,6 +144,12 @@ class TrainConfig:
     # best-ever individual is the result)
     select_seconds: float = 0.0
     select_candidates: int = 16
+    #: Later stages of a staged search (a curriculum): each a table of STAGE_FIELDS laid over
+    #: this config, run after it from its result (``--init-from``), in OUT/stage1, OUT/stage2,
+    #: ..., the last one in OUT (``train.run_stages``). A stage's saved config holds the stages
+    #: still to come and its index (``stage``, 0 for the first).
+    stages: tuple = ()
+    stage: int = 0
     # Refinement
     refine_steps: int = 0
     refine_lr: float = 0.05
@@ -225,6 +231,7 @@ class TrainConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["lo"], d["hi"] = list(self.lo), list(self.hi)
+        d["stages"] = [dict(t) for t in self.stages]
         return d
 
     @classmethod
@@ -349,7 +356,10 @@ _TABLES = {"cost": _COST_FIELDS, "controller": _CTRL_FIELDS, "muscle": _MUSCLE_F
            "contact": _CONTACT_FIELDS}
 
 _INT = {"population", "generations", "seed", "elite", "tournament", "refine_steps", "robust_samples",
-        "select_candidates"}
+        "select_candidates", "stage"}
+#: What a stage of ``stages`` may change: the search and its horizon, not the body or the controller.
+STAGE_FIELDS = ("population", "generations", "seed", "t_final", "robust_samples", "cma_sigma",
+                "select_seconds", "select_candidates")
 _FLOAT = {"crossover_rate", "sbx_eta", "blx_alpha", "mutation_sigma", "mutation_rate", "t_final",
           "dt", "refine_lr", "refine_clip", "cma_sigma", "select_seconds"}
 _BOOL = {"init_paper_s", "init_default", "progress"}
@@ -517,6 +527,31 @@ def _check_keys(d: dict, source: str) -> None:
                     raise ConfigError(f"{source}: unknown key {k + '.' + kk!r}{hint}")
 
 
+def _stages(v) -> tuple:
+    """``stages``: a list of tables of STAGE_FIELDS (``[[stages]]`` in TOML), each coerced."""
+    if not isinstance(v, (list, tuple)) or not all(isinstance(t, dict) for t in v):
+        raise ConfigError("stages must be a list of tables ([[stages]] in TOML)")
+    for i, t in enumerate(v):
+        bad = sorted(set(t) - set(STAGE_FIELDS))
+        if bad:
+            raise ConfigError(f"stages[{i}]: {bad[0]!r} cannot change between stages "
+                              f"(allowed: {', '.join(STAGE_FIELDS)})")
+    return tuple(_coerce(dict(t)) for t in v)
+
+
+def stage_config(cfg: "TrainConfig") -> "TrainConfig":
+    """The config of the stage after ``cfg``: cfg.stages[0] laid over cfg, with the stages after
+    it still to come (ConfigError if cfg has none, or the stage's values are invalid)."""
+    if not cfg.stages:
+        raise ConfigError("no stage follows this one")
+    d = {**cfg.to_dict(), **cfg.stages[0], "stages": list(cfg.stages[1:]), "stage": cfg.stage + 1}
+    try:
+        return build_config(preset=cfg.preset, overrides=d, layer_preset=False,
+                            source=f"stages[{cfg.stage}]")
+    except ConfigError as e:
+        raise ConfigError(f"stages[{cfg.stage}]: {e}") from None
+
+
 def _coerce(values: dict) -> dict:
     out = dict(values)
     for k, v in values.items():
@@ -550,6 +585,8 @@ def _coerce(values: dict) -> dict:
             raise ConfigError(f"crossover must be 'sbx' or 'blx', got {v!r}")
         elif k == "cost":
             out[k] = {kk: _number(f"cost.{kk}", vv) for kk, vv in v.items()}
+        elif k == "stages":
+            out[k] = _stages(v)
         elif k == "muscle":
             out[k] = {kk: _number(f"{k}.{kk}", vv) for kk, vv in v.items()}
         elif k == "contact":
@@ -650,6 +687,10 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ConfigError(f"select_seconds must be >= 0 (0: no selection), got {cfg.select_seconds}")
     if not 1 <= cfg.select_candidates <= 4096:
         raise ConfigError(f"select_candidates must be in 1..4096, got {cfg.select_candidates}")
+    if cfg.stage < 0:
+        raise ConfigError(f"stage must be >= 0, got {cfg.stage}")
+    if cfg.stages:
+        stage_config(cfg)                         # each later stage valid (recursively)
     if cfg.refine_steps < 0:
         raise ConfigError(f"refine_steps must be >= 0, got {cfg.refine_steps}")
     if not (cfg.refine_lr > 0 and cfg.refine_clip > 0):

@@ -37,7 +37,8 @@ import numpy as np
 
 from . import io as jio
 from . import optimizers, selection
-from .config import PAPER_S, PRESETS, ConfigError, TrainConfig, build_config, load_config_file
+from .config import (PAPER_S, PRESETS, ConfigError, TrainConfig, build_config, load_config_file,
+                     stage_config)
 from .evaluate import (DataError, UsageError, _Parser, build_simulator, load_gait_data,
                        read_result, recorded_rollout, run_metrics, write_model_xml,
                        write_opensim)
@@ -113,6 +114,64 @@ def _holds_run(out: Path) -> bool:
     return (out / CHECKPOINT).exists() or (out / RESULT).exists()
 
 
+# --------------------------------------------------------------------------------------------
+# Staged searches (TrainConfig.stages): stage i in ROOT/stage{i+1}, the last one in ROOT
+# --------------------------------------------------------------------------------------------
+
+def stage_dir(root: Path, cfg: TrainConfig) -> Path:
+    """Where the stage of ``cfg`` runs: ROOT/stage{cfg.stage + 1} while stages follow it, ROOT
+    for the last one."""
+    return root / f"stage{cfg.stage + 1}" if cfg.stages else root
+
+
+def stage_root(cfg: TrainConfig) -> Path:
+    """ROOT of a stage's saved config (the parent of its directory while stages follow it)."""
+    return Path(cfg.out).parent if cfg.stages else Path(cfg.out)
+
+
+def _next_stage(cfg: TrainConfig, root: Path) -> TrainConfig:
+    """The stage after ``cfg`` (done, its result in cfg.out), started from that result."""
+    nxt = stage_config(cfg)
+    nxt = dataclasses.replace(nxt, out=str(stage_dir(root, nxt)))
+    return seeded_from(nxt, Path(cfg.out))
+
+
+def _resume_stages(root: Path, flags: dict):
+    """(config, checkpoint or None) to continue a staged run whose last stage has no checkpoint
+    yet, from its latest stage directory: that stage resumed, or, when it is done, the next one
+    started; None when ROOT holds no stage."""
+    done = sorted((int(p.name[5:]), p) for p in root.glob("stage*")
+                  if p.name[5:].isdigit() and _holds_run(p))
+    if not done:
+        return None
+    _, d = done[-1]
+    if (d / RESULT).exists():
+        _, _, saved = read_result(d)
+        return _next_stage(saved, root), None
+    ckpt = jio.load_checkpoint(d / CHECKPOINT)
+    saved = TrainConfig.from_dict(ckpt.meta.get("config", {}), source=f"{d / CHECKPOINT}")
+    for k, v in flags.items():
+        if k not in RESUME_MUTABLE and v != getattr(saved, k):
+            raise UsageError(f"--resume: {k} = {v!r} differs from the checkpoint's {getattr(saved, k)!r}")
+    changes = {k: v for k, v in flags.items() if k in RESUME_MUTABLE and k != "out"}
+    return build_config(preset=saved.preset, overrides={**saved.to_dict(), **changes, "out": str(d)},
+                        layer_preset=False), ckpt
+
+
+def run_stages(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
+               writer: bool = True) -> int:
+    """:func:`train` of ``cfg``, then of each stage still to come, each started from the result
+    of the one before (a stage's directory is written by it alone, as by one ``train`` run)."""
+    root = stage_root(cfg)
+    while True:
+        rc = train(cfg, gait, ckpt, overwrite=overwrite, n_devices=n_devices, writer=writer)
+        if rc or not cfg.stages:
+            return rc
+        cfg, ckpt, overwrite = _next_stage(cfg, root), None, True
+        print(f"{PROG}: stage {cfg.stage + 1} of {cfg.stage + 1 + len(cfg.stages)} in {cfg.out}",
+              file=sys.stderr)
+
+
 def seeded_from(cfg: TrainConfig, run_dir: Path) -> TrainConfig:
     """``cfg`` started from the saved run in ``run_dir`` (``--init-from``).
 
@@ -170,11 +229,17 @@ def prepare(args, *, writer: bool = True) -> tuple[TrainConfig, "jio.Checkpoint 
             cfg = dataclasses.replace(cfg, data=str(Path(cfg.data).resolve()))
         if args.init_from is not None:
             cfg = seeded_from(cfg, Path(args.init_from))
-        if writer and _holds_run(out) and not args.overwrite:
+        if writer and not args.overwrite and (_holds_run(out) or _holds_run(out / "stage1")):
             raise UsageError(f"--out {out} already holds a run; use --resume or --overwrite")
+        if cfg.stages:                            # a staged search: its first stage in OUT/stage1
+            cfg = dataclasses.replace(cfg, out=str(stage_dir(out, cfg)))
         return cfg, None
     if args.config or args.preset or args.init_from:
         raise UsageError("--resume uses the checkpoint's config; drop --config/--preset/--init-from")
+    if not (out / CHECKPOINT).exists():
+        staged = _resume_stages(out, flags)
+        if staged is not None:
+            return staged
     ckpt = jio.load_checkpoint(out / CHECKPOINT)             # CheckpointError: missing / corrupt
     saved = TrainConfig.from_dict(ckpt.meta.get("config", {}), source=f"{out / CHECKPOINT}")
     for k, v in flags.items():
@@ -546,10 +611,10 @@ def main(argv=None) -> int:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2
     try:
-        return train(cfg, gait, ckpt, overwrite=args.overwrite, n_devices=n_devices,
-                     writer=writer)
+        return run_stages(cfg, gait, ckpt, overwrite=args.overwrite, n_devices=n_devices,
+                          writer=writer)
     except KeyboardInterrupt:
-        print(f"{PROG}: interrupted; continue with --resume --out {cfg.out}", file=sys.stderr)
+        print(f"{PROG}: interrupted; continue with --resume --out {stage_root(cfg)}", file=sys.stderr)
         return 130
 
 

@@ -98,6 +98,11 @@ def test_bad_flags(capsys, tmp_path, argv, needle):
     ("dt_over_tf.toml", "t_final = 0.0001\ndt = 0.001\n", "must not exceed t_final"),
     ("contact_hc_stiffness.toml", "[contact]\nnormal_law = \"hunt_crossley\"\nhc_stiffness = 0.0\n",
      "contact.hc_stiffness"),
+    ("stage_key.toml", "[[stages]]\nmuscles = \"kimjo\"\n", "stages[0]: 'muscles' cannot change"),
+    ("stage_value.toml", "[[stages]]\nt_final = 5.0\n[[stages]]\ngenerations = 0\n",
+     "stages[1]: generations must be >= 1"),
+    ("stage_table.toml", "stages = [1, 2]\n", "list of tables"),
+    ("select_candidates.toml", "select_candidates = 0\n", "select_candidates"),
 ])
 def test_bad_config_files(capsys, tmp_path, name, text, needle):
     cfg = tmp_path / name
@@ -654,3 +659,44 @@ def test_archive_holds_each_generations_best_and_selection_picks_the_lowest_long
     again = np.asarray(jeval.build_simulator(cfg, t_final=0.6).cost(jnp.asarray(X, jnp.float32)))
     np.testing.assert_allclose(again, [r["cost"] for r in rows], rtol=1e-3)
     assert all(0 < r["fall_time_s"] <= 0.6 for r in rows)
+
+
+STAGED = "[[stages]]\ngenerations = 1\nt_final = 0.4\n"
+
+
+def test_staged_run_starts_each_stage_from_the_last_and_resumes_identically(tiny_run, tmp_path,
+                                                                              monkeypatch):
+    """A config with [[stages]]: the first stage is the tiny run itself (in OUT/stage1, the same
+    result), the second starts from its best genome with the stage's values laid over, in OUT;
+    killed in its first stage and resumed (--resume --out OUT), the run ends with the same
+    files as one that was not."""
+    conf = tmp_path / "staged.toml"
+    conf.write_text(STAGED)
+    out = tmp_path / "staged"
+    assert jtrain.main(TINY + ["--config", str(conf), "--out", str(out)]) == 0
+    first, last = (jio.read_json(d / "result.json") for d in (out / "stage1", out))
+    base = jio.read_json(tiny_run / "result.json")
+    assert first["best_s"] == base["best_s"] and first["cost_history"] == base["cost_history"]
+    assert first["config"]["stage"] == 0 and first["config"]["stages"] == [{"generations": 1, "t_final": 0.4}]
+    cl = last["config"]
+    assert (cl["stage"], cl["stages"], cl["generations"], cl["t_final"]) == (1, [], 1, 0.4)
+    np.testing.assert_array_equal(np.float32(cl["controller"]["values"]["s"]), np.float32(first["best_s"]))
+    assert len(last["cost_history"]["best"]) == 1
+
+    killed = tmp_path / "killed"
+    real_save = jtrain.save_ga_checkpoint
+    calls = {"n": 0}
+
+    def save_then_die(*a, **kw):
+        real_save(*a, **kw)
+        calls["n"] += 1
+        if calls["n"] == 1:
+            raise KeyboardInterrupt
+    monkeypatch.setattr(jtrain, "save_ga_checkpoint", save_then_die)
+    assert jtrain.main(TINY + ["--config", str(conf), "--out", str(killed)]) == 130
+    monkeypatch.setattr(jtrain, "save_ga_checkpoint", real_save)
+    assert not (killed / "checkpoint.npz").exists() and (killed / "stage1" / "checkpoint.npz").exists()
+    assert jtrain.main(["--resume", "--out", str(killed), "--no-progress"]) == 0
+    for d in ("stage1", "."):
+        a, b = (jio.read_json(r / d / "result.json") for r in (out, killed))
+        assert a["best_s"] == b["best_s"] and a["cost_history"] == b["cost_history"], d
