@@ -5,10 +5,11 @@
 #     cores, 2 cores each (JAX on the CPU): how often a variant walks, on a CPU other than ours;
 #   - GPU draws, one after another (seeds 0, 1, ...) until the time limit is near, of GPU_MODE:
 #       robust3   train --config experiments/configs/default_robust3.toml --select-seconds 20
-#       twostage  the default run with --select-seconds 10, then
+#       twostage  the 5 s default run (--preset reflex-5s) with --select-seconds 10, then
 #                 experiments/configs/default_stage2_10s.toml --init-from it
 # Usage: bash experiments/gpu_draws.sh OUT [LIMIT (s)] [NCPU] [CPU_CONFIG] [GPU_MODE]
-#   (CPU_CONFIG "-": the default command with --select-seconds 20)
+#   (CPU_CONFIG "-": the 5 s default run of before 2026-12-22, --preset reflex-5s, with
+#   --select-seconds 20)
 # OUT gets gpu.txt, log.txt and draws.tgz (each draw's result.json, metrics.json,
 # cost_history.csv, eval30.json and log; no figures, trajectories or checkpoints).
 set -u
@@ -25,7 +26,7 @@ draw() {  # draw NAME SECONDS EVAL_ARGS TRAIN_ARGS...: train, then a 30 s evalua
     >> "$work/$name.log" 2>&1
   echo "== $name: rc=$?" >> "$log"
 }
-if [ "$cpu_config" = - ]; then cpu_args="--select-seconds 20"; else cpu_args="--config $cpu_config"; fi
+if [ "$cpu_config" = - ]; then cpu_args="--preset reflex-5s --select-seconds 20"; else cpu_args="--config $cpu_config"; fi
 python experiments/gpu_bare_step.py 64 >> "$log" 2>&1    # the GPU's bare rate at the CPU batch
 for k in $(seq 0 $((ncpu - 1))); do
   c0=$((2 + 2 * k))
@@ -37,7 +38,7 @@ while [ $((t_end - SECONDS)) -gt 150 ]; do
   case $gpu_mode in
     robust3) draw gpu$k $((t_end - SECONDS)) "--replicas 8" \
                --config experiments/configs/default_robust3.toml --select-seconds 20 --seed $k ;;
-    twostage) draw gpu${k}a $((t_end - SECONDS)) "" --select-seconds 10 --seed $k
+    twostage) draw gpu${k}a $((t_end - SECONDS)) "" --preset reflex-5s --select-seconds 10 --seed $k
               draw gpu${k}b $((t_end - SECONDS)) "--replicas 8" \
                 --config experiments/configs/default_stage2_10s.toml --init-from $work/gpu${k}a --seed $k ;;
   esac

@@ -85,6 +85,14 @@ REFLEX_COST = {"lam_speed": 100.0, "v_min": 1.0, "lam_effort": 1.0, "lam_grf": 1
                "lam_limit": 1.0}
 
 
+#: The default run's later stages (TrainConfig.stages): after the 5 s search from the published
+#: gains, 20 generations over 10 s and 12 over 20 s, each from the result before it and chosen
+#: by a 30 s rollout (jaxgait.selection). Every search here walks about its horizon and falls
+#: soon after it (docs/results.md §0.26, §0.28); the stages move the horizon out to 20 s.
+DEFAULT_STAGES = ({"t_final": 10.0, "generations": 20, "select_seconds": 30.0},
+                  {"t_final": 20.0, "generations": 12, "select_seconds": 30.0})
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything that defines a training run (recorded in result.json and the checkpoint)."""
@@ -148,7 +156,7 @@ class TrainConfig:
     #: this config, run after it from its result (``--init-from``), in OUT/stage1, OUT/stage2,
     #: ..., the last one in OUT (``train.run_stages``). A stage's saved config holds the stages
     #: still to come and its index (``stage``, 0 for the first).
-    stages: tuple = ()
+    stages: tuple = field(default_factory=lambda: tuple(dict(t) for t in DEFAULT_STAGES))
     stage: int = 0
     # Refinement
     refine_steps: int = 0
@@ -244,6 +252,7 @@ class TrainConfig:
         saved before the step's numerical choices were recorded the ones it had (LEGACY_SIM)."""
         d = translate_legacy(d)
         d.setdefault("contact", dict(LEGACY_CONTACT))
+        d.setdefault("stages", [])                 # saved before stages: a run of one stage
         d["sim"] = {**LEGACY_SIM, **d.get("sim", {})}
         return build_config(overrides=d, source=source, preset=d.get("preset", cls.preset),
                             layer_preset=False)
@@ -277,7 +286,7 @@ PAPER_CONTROLLER = {"parts": ["feedforward", "trunk"], "genes": ["s"], "bounds":
 
 #: What every preset of the paper's GA sets where it differs from the default run: the GA from a
 #: uniform population, the paper's cost (no SCONE-like terms).
-GA_BASE = {"optimizer": "ga", "init_default": False, "cma_sigma": 0.1, "cost": {}}
+GA_BASE = {"optimizer": "ga", "init_default": False, "cma_sigma": 0.1, "cost": {}, "stages": []}
 #: What the GPU presets set in ``[sim]``: the 9 × 9 solve by unrolled Gauss–Jordan elimination
 #: (SimParams.solver = "gauss"), 1.46 × the LU step on an H100 at batch 4096 (docs/benchmarks.md,
 #: "Multi-rate stepping"); the same solution to float round-off. The CPU presets keep LU: the
@@ -321,8 +330,10 @@ PRESETS["walk-track"] = {
     "cost": {"lam_reserve": 5e-4},
 }
 
-#: ``reflex`` is the default run (the TrainConfig defaults), named.
+#: ``reflex`` is the default run (the TrainConfig defaults), named; ``reflex-5s`` its first
+#: stage alone (the default run before 2026-12-22, e.g. experiments/results/cpu_reflex_default).
 PRESETS["reflex"] = {}
+PRESETS["reflex-5s"] = {"stages": []}
 #: The robust search's cost: REFLEX_COST with a minimum speed inside the walking target
 #: (1.2-1.65 m/s), a GRF weight that makes a heel-strike spike cost as much as the barrier, and the
 #: barrier's exponent clipped at 4 (e⁴ ≈ 55 per unit of time spent fallen instead of ~3e4) so a
@@ -333,12 +344,12 @@ REFLEX_ROBUST_COST = {**REFLEX_COST, "v_min": 1.25, "lam_grf": 50.0, "exp_clip":
 # GPU: population 128 × 5 rollouts (nominal and 4 initial conditions over speed ± 10 % and
 # pitch ± 0.05 rad, the perturbations of the robustness test; the worst counts), 8 s, plus the
 # initial-state genes. Meant to start from a walker: --init-from experiments/results/cpu_reflex_default.
-PRESETS["reflex-gpu"] = {**PRESETS["reflex"], "population": 128, "generations": 300,
+PRESETS["reflex-gpu"] = {**PRESETS["reflex-5s"], "population": 128, "generations": 300,
                          "t_final": 8.0, "robust_samples": 5,
                          "sim": {"robust_dv": 0.10, "robust_dpitch": 0.05, **GPU_SIM},
                          "controller": {"parts": ["reflex", "initial"], "genes": "ALL"},
                          "cost": REFLEX_ROBUST_COST}
-PRESETS["hybrid"] = {**PRESETS["reflex"],
+PRESETS["hybrid"] = {**PRESETS["reflex-5s"],
                      "controller": {"parts": ["feedforward", "reflex"], "genes": "ALL",
                                     "values": {"s": [0.0] * N_S}, "bounds": {"s": [0.0, 2.0]}}}
 # No flags: the muscles alone (the TrainConfig defaults).

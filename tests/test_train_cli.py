@@ -604,8 +604,8 @@ def test_evaluate_cli(tiny_run, capsys):
     assert printed["cost_nominal"] == pytest.approx(saved["cost_nominal"], rel=1e-3, abs=1e-5)
 
 
-def test_killed_run_resumes_identically(tiny_run, tmp_path, monkeypatch):
-    out = tmp_path / "run"
+def _killed_after_first_checkpoint(monkeypatch, argv) -> None:
+    """Run train with argv, killed (KeyboardInterrupt) right after its first checkpoint."""
     real_save = jtrain.save_ga_checkpoint
     calls = {"n": 0}
 
@@ -613,13 +613,18 @@ def test_killed_run_resumes_identically(tiny_run, tmp_path, monkeypatch):
         real_save(*a, **kw)
         calls["n"] += 1
         if calls["n"] == 1:
-            raise KeyboardInterrupt   # killed right after the first generation's checkpoint
+            raise KeyboardInterrupt
 
     monkeypatch.setattr(jtrain, "save_ga_checkpoint", save_then_die)
-    assert jtrain.main(TINY + ["--out", str(out)]) == 130
+    assert jtrain.main(argv) == 130
+    monkeypatch.setattr(jtrain, "save_ga_checkpoint", real_save)
+
+
+def test_killed_run_resumes_identically(tiny_run, tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    _killed_after_first_checkpoint(monkeypatch, TINY + ["--out", str(out)])
     assert (out / "checkpoint.npz").exists() and not (out / "result.json").exists()
     assert jio.load_checkpoint(out / "checkpoint.npz").meta["generation"] == 1
-    monkeypatch.setattr(jtrain, "save_ga_checkpoint", real_save)
     assert jtrain.main(["--resume", "--out", str(out), "--no-progress"]) == 0
 
     a = jio.read_json(tiny_run / "result.json")
@@ -684,17 +689,7 @@ def test_staged_run_starts_each_stage_from_the_last_and_resumes_identically(tiny
     assert len(last["cost_history"]["best"]) == 1
 
     killed = tmp_path / "killed"
-    real_save = jtrain.save_ga_checkpoint
-    calls = {"n": 0}
-
-    def save_then_die(*a, **kw):
-        real_save(*a, **kw)
-        calls["n"] += 1
-        if calls["n"] == 1:
-            raise KeyboardInterrupt
-    monkeypatch.setattr(jtrain, "save_ga_checkpoint", save_then_die)
-    assert jtrain.main(TINY + ["--config", str(conf), "--out", str(killed)]) == 130
-    monkeypatch.setattr(jtrain, "save_ga_checkpoint", real_save)
+    _killed_after_first_checkpoint(monkeypatch, TINY + ["--config", str(conf), "--out", str(killed)])
     assert not (killed / "checkpoint.npz").exists() and (killed / "stage1" / "checkpoint.npz").exists()
     assert jtrain.main(["--resume", "--out", str(killed), "--no-progress"]) == 0
     for d in ("stage1", "."):
