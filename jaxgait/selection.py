@@ -5,7 +5,10 @@ t_f may fall soon after it, and which one does is decided by float32 round-off: 
 chaotic (docs/results.md §0.5). So ``train`` keeps an archive of the best individual of every
 generation, (x_g, C_g) for g = 1..G, and at the end, with ``select_seconds`` = T_sel > 0:
 
-    candidates  K = the ``select_candidates`` archive entries of lowest C_g (finite, distinct)
+    candidates  K = the ``select_candidates`` archive entries of lowest C_g (finite, distinct),
+                and the search's start genome x_0 (generation 0; a stage of a staged search
+                starts from the result of the one before, and must not end worse than it:
+                the search never evaluates x_0 itself)
     choice      k* = argmin_k C_T(x_k),   C_T the same cost (:mod:`jaxgait.cost`, robust over
                 the config's samples) of one rollout over T_sel instead of t_f
 
@@ -41,10 +44,12 @@ def empty_archive() -> dict:
     return {"x": [], "f": [], "generation": []}
 
 
-def candidates(archive: dict, k: int, extra=()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def candidates(archive: dict, k: int, extra=(), start=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The k archive entries of lowest search cost, distinct genomes only, best first:
-    (X (≤k, D), C (≤k,), generation (≤k,)). ``extra``: (x, f, generation) triples offered too
-    (the search's best-ever individual, which is in the archive unless a checkpoint predates it)."""
+    (X (≤k(+1), D), C, generation). ``extra``: (x, f, generation) triples offered too (the
+    search's best-ever individual, which is in the archive unless a checkpoint predates it).
+    ``start`` (D,): the start genome, appended last (search cost +inf, generation 0) unless it
+    is one of them."""
     xs = [np.asarray(x, np.float64) for x in archive["x"]] + [np.asarray(e[0], np.float64) for e in extra]
     fs = list(archive["f"]) + [float(e[1]) for e in extra]
     gs = list(archive["generation"]) + [int(e[2]) for e in extra]
@@ -55,10 +60,13 @@ def candidates(archive: dict, k: int, extra=()) -> tuple[np.ndarray, np.ndarray,
         if not np.isfinite(fs[i]) or any(np.array_equal(xs[i], xs[j]) for j in chosen):
             continue
         chosen.append(int(i))
-    if not chosen:
+    X = [xs[i] for i in chosen]
+    F, G = [fs[i] for i in chosen], [gs[i] for i in chosen]
+    if start is not None and not any(np.array_equal(np.asarray(start, np.float64), x) for x in X):
+        X, F, G = X + [np.asarray(start, np.float64)], F + [np.inf], G + [0]
+    if not X:
         return np.zeros((0, 0)), np.zeros(0), np.zeros(0, int)
-    return (np.stack([xs[i] for i in chosen]), np.asarray([fs[i] for i in chosen]),
-            np.asarray([gs[i] for i in chosen], int))
+    return np.stack(X), np.asarray(F, np.float64), np.asarray(G, int)
 
 
 def validate(sim, X: np.ndarray) -> dict:
@@ -84,7 +92,8 @@ def choose(X, search_cost, generation, validation: dict, seconds: float) -> tupl
     to the better search cost (candidates come best first)."""
     c = np.asarray(validation["cost"], np.float64)
     k = int(np.argmin(np.where(np.isfinite(c), c, np.inf)))
-    rows = [{"generation": int(g), "search_cost": float(f), "cost": float(ci),
+    rows = [{"generation": int(g), "search_cost": float(f) if np.isfinite(f) else None,
+             "cost": float(ci),
              "fall_time_s": float(t), "fallen": bool(fl)}
             for g, f, ci, t, fl in zip(generation, search_cost, c, validation["fall_time_s"],
                                        validation["fallen"])]

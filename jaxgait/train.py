@@ -12,6 +12,12 @@ by Adam through the differentiable rollout and the better of the two is kept.
 After the first generation one stderr line gives the measured time per generation and the
 expected GA total on this machine (compilation is timed apart, ahead of time).
 
+With ``select_seconds`` > 0 the result is chosen among the best individual of each generation by
+the cost of a longer rollout (:mod:`jaxgait.selection`). A config with ``stages`` (the default
+run has two, :data:`jaxgait.config.DEFAULT_STAGES`) runs a chain of searches, each started from
+the result of the one before: the first in ``OUT/stage1``, ..., the last in OUT
+(:func:`run_stages`); ``--resume --out OUT`` continues it in whichever stage it stopped.
+
 Outputs in OUT (default ``runs/latest``): ``result.json`` (written last), ``metrics.json``,
 ``cost_history.csv``, ``fig3_cost.png``, ``fig4_activations.png``, ``fig5_stick.png``,
 ``trajectory.sto`` and ``grf.mot`` (OpenSim, :mod:`jaxgait.opensim_io`), ``model.xml`` (the MJCF
@@ -476,25 +482,31 @@ def write_outputs(out: Path, sim, cfg: TrainConfig, best_s: np.ndarray, hist: di
 
 def maybe_select(cfg: TrainConfig, gait, archive: dict, best_s, best_cost: float,
                  generation: int) -> tuple[np.ndarray, float, dict | None]:
-    """The result chosen among the archive's best by a ``select_seconds`` rollout
-    (:mod:`jaxgait.selection`; off when 0): (genome, its search cost, record or None)."""
+    """The result chosen among the archive's best and the start genome by a ``select_seconds``
+    rollout (:mod:`jaxgait.selection`; off when 0): (genome, its search cost (its cost over
+    select_seconds when it is the start genome, which the search did not evaluate), record or
+    None)."""
     if cfg.select_seconds <= 0:
         return np.asarray(best_s), float(best_cost), None
+    x0 = cfg.start_genome()
     X, f, g = selection.candidates(archive, cfg.select_candidates,
-                                   extra=[(best_s, best_cost, generation)])
-    if len(f) == 0:                                   # nothing finite was ever found
+                                   extra=[(best_s, best_cost, generation)] if np.isfinite(best_cost) else [],
+                                   start=None if x0 is None else np.asarray(x0, np.float32))
+    if len(f) == 0:
         return np.asarray(best_s), float(best_cost), None
     sim_v = build_simulator(cfg, gait, t_final=cfg.select_seconds)
     t0 = time.perf_counter()
     k, info = selection.choose(X, f, g, selection.validate(sim_v, X), cfg.select_seconds)
     info["wall_s"] = time.perf_counter() - t0
     row = info["candidates"][k]
-    print(f"{PROG}: selection over {cfg.select_seconds:g} s of the {len(f)} best of the archive: "
-          f"generation {row['generation']}'s best (search cost {row['search_cost']:.6g}, "
+    what = ("the start genome (" if row["search_cost"] is None else
+            f"generation {row['generation']}'s best (search cost {row['search_cost']:.6g}, ")
+    print(f"{PROG}: selection over {cfg.select_seconds:g} s of {len(f)} candidates (the archive's "
+          f"best and the start genome): {what}"
           f"{'falls at ' + format(row['fall_time_s'], '.2f') + ' s' if row['fallen'] else 'no fall'}; "
           f"{sum(not r['fallen'] for r in info['candidates'])} of {len(f)} walk the "
           f"{cfg.select_seconds:g} s) in {info['wall_s']:.0f} s", file=sys.stderr)
-    return X[k], float(f[k]), info
+    return X[k], float(f[k] if np.isfinite(f[k]) else row["cost"]), info
 
 
 def maybe_refine(sim, cfg: TrainConfig, best_s, best_cost) -> tuple[np.ndarray, float, dict | None]:

@@ -24,6 +24,14 @@ def test_candidates_are_the_k_best_distinct_finite_genomes_best_first():
     X, f, g = selection.candidates(a, 10)
     np.testing.assert_array_equal(g, [2, 5, 1])                    # the inf never
     assert selection.candidates(selection.empty_archive(), 4)[1].size == 0
+    # the start genome comes last, never evaluated by the search (cost +inf), and only once
+    X, f, g = selection.candidates(a, 2, start=[7.0])
+    np.testing.assert_array_equal(X[:, 0], [1.0, 3.0, 7.0])
+    assert f[-1] == np.inf and g[-1] == 0
+    X, f, g = selection.candidates(a, 2, start=[3.0])
+    np.testing.assert_array_equal(X[:, 0], [1.0, 3.0])
+    X, f, g = selection.candidates(selection.empty_archive(), 2, start=[7.0])
+    assert X.shape == (1, 1) and g.tolist() == [0]
 
 
 def test_choice_is_the_lowest_validation_cost_ties_to_the_better_search_cost():
@@ -34,3 +42,7 @@ def test_choice_is_the_lowest_validation_cost_ties_to_the_better_search_cost():
     assert k == 1 and info["chosen"] == 1 and info["candidates"][0]["fallen"]
     val["cost"] = np.array([np.nan, 5.0, 6.0])
     assert selection.choose(X, [1.0, 2.0, 3.0], [7, 8, 9], val, 20.0)[0] == 1
+    # the start genome (search cost +inf, recorded as None) wins when it walks best
+    val["cost"] = np.array([9.0, 8.0, 1.0])
+    k, info = selection.choose(X, [1.0, 2.0, np.inf], [7, 8, 0], val, 20.0)
+    assert k == 2 and info["candidates"][2]["search_cost"] is None
