@@ -7,26 +7,41 @@
 #       robust3   train --config experiments/configs/default_robust3.toml --select-seconds 20
 #       twostage  the 5 s default run (--preset reflex-5s) with --select-seconds 10, then
 #                 experiments/configs/default_stage2_10s.toml --init-from it
+#       staged    the default run (train with no config: the staged search, DEFAULT_STAGES)
 # Usage: bash experiments/gpu_draws.sh OUT [LIMIT (s)] [NCPU] [CPU_CONFIG] [GPU_MODE]
 #   (CPU_CONFIG "-": the 5 s default run of before 2026-12-22, --preset reflex-5s, with
-#   --select-seconds 20)
+#   --select-seconds 20; "default": the default run, the staged search)
+# Draws live in $DRAWS (default /tmp/draws). A second call with the same DRAWS (runs/draws in
+# the repository, which the device machine keeps between calls) continues each draw that the
+# time limit cut off (train --resume) and skips those done, so a search longer than one call's
+# limit takes two.
 # OUT gets gpu.txt, log.txt and draws.tgz (each draw's result.json, metrics.json,
 # cost_history.csv, eval30.json and log; no figures, trajectories or checkpoints).
 set -u
 out=$1
 limit=${2:-540}; ncpu=${3:-6}; cpu_config=${4:--}; gpu_mode=${5:-robust3}
 . "$(dirname "$0")/gpu_steps.sh"             # gpu.txt, $log, step(), keep()
-work=/tmp/draws
+work=${DRAWS:-/tmp/draws}
 mkdir -p "$work"
 t_end=$((SECONDS + limit))
 draw() {  # draw NAME SECONDS EVAL_ARGS TRAIN_ARGS...: train, then a 30 s evaluate of the result
   local name=$1 secs=$2 eargs=$3; shift 3
-  timeout "$secs" sh -c "python -m jaxgait.train $* --out $work/$name --no-progress \
+  local targs="$*"
+  [ -s "$work/$name/eval30.json" ] && return 0                      # done in an earlier call
+  [ -f "$work/$name/checkpoint.npz" ] || [ -f "$work/$name/stage1/checkpoint.npz" ] \
+    && targs="--resume"                                             # cut off in an earlier call
+  [ -d "$work/$name" ] && [ "$targs" != --resume ] && rm -rf "${work:?}/$name"  # cut off at once
+  [ -f "$work/$name/result.json" ] && targs=""                     # trained: evaluate only
+  timeout "$secs" sh -c "{ [ -z '$targs' ] || python -m jaxgait.train $targs --out $work/$name --no-progress; } \
     && python -m jaxgait.evaluate $work/$name --seconds 30 $eargs > $work/$name/eval30.json" \
     >> "$work/$name.log" 2>&1
   echo "== $name: rc=$?" >> "$log"
 }
-if [ "$cpu_config" = - ]; then cpu_args="--preset reflex-5s --select-seconds 20"; else cpu_args="--config $cpu_config"; fi
+case $cpu_config in
+  -) cpu_args="--preset reflex-5s --select-seconds 20" ;;
+  default) cpu_args="" ;;
+  *) cpu_args="--config $cpu_config" ;;
+esac
 python experiments/gpu_bare_step.py 64 >> "$log" 2>&1    # the GPU's bare rate at the CPU batch
 for k in $(seq 0 $((ncpu - 1))); do
   c0=$((2 + 2 * k))
@@ -41,6 +56,7 @@ while [ $((t_end - SECONDS)) -gt 150 ]; do
     twostage) draw gpu${k}a $((t_end - SECONDS)) "" --preset reflex-5s --select-seconds 10 --seed $k
               draw gpu${k}b $((t_end - SECONDS)) "--replicas 8" \
                 --config experiments/configs/default_stage2_10s.toml --init-from $work/gpu${k}a --seed $k ;;
+    staged) draw gpu$k $((t_end - SECONDS)) "--replicas 8" --seed $k ;;
   esac
   k=$((k + 1))
 done

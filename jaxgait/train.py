@@ -304,7 +304,7 @@ def save_ga_checkpoint(out: Path, state, hist: dict, cfg: TrainConfig, n_devices
     arrays = {f"ga_{k}": v for k, v in optimizers.get(cfg.optimizer).state_to_arrays(state).items()}
     arrays.update({f"hist_{k}": np.asarray(hist[k], np.float64) for k in HISTORY_KEYS})
     arch = hist["archive"]
-    arrays.update({"archive_x": np.asarray(arch["x"], np.float64).reshape(len(arch["f"]), -1),
+    arrays.update({"archive_x": np.asarray(arch["x"], np.float64).reshape(len(arch["f"]), cfg.genome_dim),
                    "archive_f": np.asarray(arch["f"], np.float64),
                    "archive_generation": np.asarray(arch["generation"], np.int64)})
     jio.save_checkpoint(out / CHECKPOINT, arrays,
@@ -481,11 +481,10 @@ def write_outputs(out: Path, sim, cfg: TrainConfig, best_s: np.ndarray, hist: di
 
 
 def maybe_select(cfg: TrainConfig, gait, archive: dict, best_s, best_cost: float,
-                 generation: int) -> tuple[np.ndarray, float, dict | None]:
+                 generation: int) -> tuple[np.ndarray, float | None, dict | None]:
     """The result chosen among the archive's best and the start genome by a ``select_seconds``
-    rollout (:mod:`jaxgait.selection`; off when 0): (genome, its search cost (its cost over
-    select_seconds when it is the start genome, which the search did not evaluate), record or
-    None)."""
+    rollout (:mod:`jaxgait.selection`; off when 0): (genome, its search cost, or None for the
+    start genome, which the search did not evaluate; record or None)."""
     if cfg.select_seconds <= 0:
         return np.asarray(best_s), float(best_cost), None
     x0 = cfg.start_genome()
@@ -506,13 +505,15 @@ def maybe_select(cfg: TrainConfig, gait, archive: dict, best_s, best_cost: float
           f"{'falls at ' + format(row['fall_time_s'], '.2f') + ' s' if row['fallen'] else 'no fall'}; "
           f"{sum(not r['fallen'] for r in info['candidates'])} of {len(f)} walk the "
           f"{cfg.select_seconds:g} s) in {info['wall_s']:.0f} s", file=sys.stderr)
-    return X[k], float(f[k] if np.isfinite(f[k]) else row["cost"]), info
+    return X[k], (float(f[k]) if row["search_cost"] is not None else None), info
 
 
-def maybe_refine(sim, cfg: TrainConfig, best_s, best_cost) -> tuple[np.ndarray, float, dict | None]:
-    """Adam refinement of the GA best (if refine_steps > 0); keeps the better of the two."""
+def maybe_refine(sim, cfg: TrainConfig, best_s, best_cost) -> tuple[np.ndarray, float | None, dict | None]:
+    """Adam refinement of the GA best (if refine_steps > 0); keeps the better of the two.
+    ``best_cost`` None (a genome the search did not evaluate): its cost is the refinement's
+    first evaluation, or stays None without refinement."""
     if cfg.refine_steps <= 0:
-        return np.asarray(best_s), float(best_cost), None
+        return np.asarray(best_s), best_cost, None
     from .refine import refine
     # the plain-scan cost: Simulator.cost's early-exit while_loop is not reverse-differentiable
     cost_batch = sim.cost_fn(early_exit=False)
@@ -522,7 +523,9 @@ def maybe_refine(sim, cfg: TrainConfig, best_s, best_cost) -> tuple[np.ndarray, 
     used = r.cost_after < r.cost_before
     info = {"steps": cfg.refine_steps, "cost_before": r.cost_before, "cost_after": r.cost_after,
             "used": bool(used), "s_refined": r.s_best.tolist(), "history": r.history.tolist()}
-    return (r.s_best, r.cost_after, info) if used else (np.asarray(best_s), float(best_cost), info)
+    if used:
+        return r.s_best, r.cost_after, info
+    return np.asarray(best_s), float(r.cost_before if best_cost is None else best_cost), info
 
 
 def _process_index() -> int:
@@ -557,12 +560,16 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
     best_s, best_cost, refine_info = maybe_refine(sim, cfg, chosen_s, chosen_cost)
     summary, metrics, paper_metrics = rollout_best_and_paper(sim, best_s, cfg.paper_genome())
     paper_cost = None if paper_metrics is None else paper_metrics["cost_robust"]
+    if best_cost is None:           # the start genome, chosen by the selection: its cost alone
+        best_cost = metrics["cost_robust"]
     secs = timing["seconds"]
     result = {
         "best_s": np.asarray(best_s, np.float64).tolist(),
-        # the search's cost of best_s (Simulator.cost inside its generation's batch); the
-        # re-simulated costs of the same genome, alone, are "cost_robust" / "cost_nominal" (what
-        # evaluate reproduces): a chaotic gait makes them differ in round-off (docs/results.md §0.5)
+        # the search's cost of best_s (Simulator.cost inside its generation's batch; for the
+        # start genome chosen by the selection, which the search never evaluated, its
+        # cost_robust); the re-simulated costs of the same genome, alone, are "cost_robust" /
+        # "cost_nominal" (what evaluate reproduces): a chaotic gait makes them differ in
+        # round-off (docs/results.md §0.5)
         "best_cost": best_cost,
         "cost_robust": metrics["cost_robust"],
         "cost_nominal": metrics["cost_nominal"],
@@ -600,7 +607,10 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
     result = write_outputs(out, sim, cfg, best_s, hist, summary, result)
     def fmt(c):
         return "n/a" if c is None else f"{c:.6g}"
-    print(f"search's best cost {best_cost:.6g} (re-simulated alone: cost_robust "
+    chose_start = (select_info is not None
+                   and select_info["candidates"][select_info["chosen"]]["search_cost"] is None)
+    label = "the start genome (chosen by the selection), cost" if chose_start else "search's best cost"
+    print(f"{label} {best_cost:.6g} (re-simulated alone: cost_robust "
           f"{fmt(metrics['cost_robust'])}, cost_nominal {fmt(metrics['cost_nominal'])}; "
           f"paper's s: {fmt(paper_cost)}; robust costs); "
           f"s = [{' '.join(f'{x:.3g}' for x in best_s)}]; results in {out}")

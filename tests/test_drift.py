@@ -56,7 +56,9 @@ def test_drift_counts_consecutive_strikes_after_the_skipped_ones():
 
 
 def test_drift_term_observes_the_rollout_without_changing_it():
-    base = jconfig.build_config(overrides={"t_final": 0.15})
+    # the paper's quick preset: the drift bookkeeping is the simulator's, whatever the controller,
+    # and this controller compiles in half the time of the reflexes
+    base = jconfig.build_config(preset="quick", overrides={"t_final": 0.15})
     sims = [jeval.build_simulator(dataclasses.replace(base, cost={**base.cost, "lam_drift": lam}))
             for lam in (0.0, 1.0)]
     g = jnp.asarray(base.default_genome(), jnp.float32)[None]

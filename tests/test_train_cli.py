@@ -666,32 +666,72 @@ def test_archive_holds_each_generations_best_and_selection_picks_the_lowest_long
     assert all(0 < r["fall_time_s"] <= 0.6 for r in rows)
 
 
-STAGED = "[[stages]]\ngenerations = 1\nt_final = 0.4\n"
+def test_stage_config_lays_each_stage_over_the_one_before():
+    """The default's stages: each later stage takes its table's fields over the config before it
+    (and nothing else), counts its index, and holds the stages still to come; a flag given for
+    the first stage (here the seed) reaches every stage whose table does not set it."""
+    first = jconfig.build_config(overrides={"seed": 7, "population": 16})
+    assert first.stage == 0 and len(first.stages) == 2 and first.select_seconds == 0
+    second = jconfig.stage_config(first)
+    third = jconfig.stage_config(second)
+    for cfg, table in ((second, jconfig.DEFAULT_STAGES[0]), (third, jconfig.DEFAULT_STAGES[1])):
+        for k, v in table.items():
+            assert getattr(cfg, k) == v, k
+        assert (cfg.seed, cfg.population) == (7, 16)
+    assert (second.stage, len(second.stages), third.stage, third.stages) == (1, 1, 2, ())
+    changed = {k for k, v in first.to_dict().items() if third.to_dict()[k] != v}
+    assert changed == {"t_final", "generations", "select_seconds", "stage", "stages"}
+    with pytest.raises(jconfig.ConfigError, match="no stage follows"):
+        jconfig.stage_config(third)
 
 
-def test_staged_run_starts_each_stage_from_the_last_and_resumes_identically(tiny_run, tmp_path,
-                                                                              monkeypatch):
-    """A config with [[stages]]: the first stage is the tiny run itself (in OUT/stage1, the same
-    result), the second starts from its best genome with the stage's values laid over, in OUT;
-    killed in its first stage and resumed (--resume --out OUT), the run ends with the same
-    files as one that was not."""
+#: A second stage that changes the seed and the generations only: its programs (population,
+#: horizon) are the tiny run's, found in the session's compilation cache.
+STAGED = "[[stages]]\ngenerations = 1\nseed = 4\n"
+
+
+
+def test_staged_run_killed_in_its_first_stage_resumes_and_starts_the_next_from_its_result(
+        tiny_run, tmp_path, monkeypatch):
+    """A config with [[stages]], killed right after its first checkpoint and resumed with
+    ``--resume --out OUT``: the first stage (OUT/stage1) ends as the tiny run that was never
+    interrupted (the same genome and cost history, bit for bit), and the second (OUT) is the
+    stage's table laid over the first stage's saved config, started from its best genome."""
     conf = tmp_path / "staged.toml"
     conf.write_text(STAGED)
     out = tmp_path / "staged"
-    assert jtrain.main(TINY + ["--config", str(conf), "--out", str(out)]) == 0
+    _killed_after_first_checkpoint(monkeypatch, TINY + ["--config", str(conf), "--out", str(out)])
+    assert not (out / "checkpoint.npz").exists() and (out / "stage1" / "checkpoint.npz").exists()
+    assert not (out / "stage1" / "result.json").exists()
+    assert jtrain.main(["--resume", "--out", str(out), "--no-progress"]) == 0
     first, last = (jio.read_json(d / "result.json") for d in (out / "stage1", out))
     base = jio.read_json(tiny_run / "result.json")
     assert first["best_s"] == base["best_s"] and first["cost_history"] == base["cost_history"]
-    assert first["config"]["stage"] == 0 and first["config"]["stages"] == [{"generations": 1, "t_final": 0.4}]
+    assert first["config"]["stage"] == 0 and first["config"]["stages"] == [{"generations": 1, "seed": 4}]
+    want = jconfig.stage_config(jconfig.TrainConfig.from_dict(first["config"])).to_dict()
     cl = last["config"]
-    assert (cl["stage"], cl["stages"], cl["generations"], cl["t_final"]) == (1, [], 1, 0.4)
+    assert (cl["stage"], cl["stages"], cl["generations"], cl["seed"]) == (1, [], 1, 4)
+    # only where it runs and where it starts (the first stage's genome, seeded: init_default)
+    assert {k for k in want if cl[k] != want[k]} == {"out", "controller", "init_default"}
     np.testing.assert_array_equal(np.float32(cl["controller"]["values"]["s"]), np.float32(first["best_s"]))
     assert len(last["cost_history"]["best"]) == 1
 
-    killed = tmp_path / "killed"
-    _killed_after_first_checkpoint(monkeypatch, TINY + ["--config", str(conf), "--out", str(killed)])
-    assert not (killed / "checkpoint.npz").exists() and (killed / "stage1" / "checkpoint.npz").exists()
-    assert jtrain.main(["--resume", "--out", str(killed), "--no-progress"]) == 0
-    for d in ("stage1", "."):
-        a, b = (jio.read_json(r / d / "result.json") for r in (out, killed))
-        assert a["best_s"] == b["best_s"] and a["cost_history"] == b["cost_history"], d
+
+def test_selection_keeps_the_start_genome_when_the_search_found_nothing_better():
+    """A stage must not end on a worse gait than the one it started from: with an archive whose
+    only entry falls sooner over select_seconds than the start genome (s = 0.5 against s = 8
+    under the paper's controller, 0.48 s against 0.59 s), the selection returns the start
+    genome, with no search cost (the search never evaluated it), and each candidate's recorded
+    cost ranks the later fall lower."""
+    base = jconfig.build_config(preset="quick")
+    values = {**(base.controller.get("values") or {}), "s": [8.0] * 9}
+    cfg = jconfig.build_config(preset="quick", overrides={
+        "t_final": 0.3, "init_default": True, "select_seconds": 0.6,
+        "controller": {**base.controller, "values": values}})
+    archive = {"x": [[0.5] * 9], "f": [1.0], "generation": [1]}
+    x, f, info = jtrain.maybe_select(cfg, None, archive, np.full(9, 0.5), 1.0, 1)
+    rows = info["candidates"]
+    assert [r["generation"] for r in rows] == [1, 0] and rows[1]["search_cost"] is None
+    assert rows[0]["fall_time_s"] < rows[1]["fall_time_s"] < 0.6 and rows[0]["cost"] > rows[1]["cost"]
+    assert info["chosen"] == 1 and f is None
+    np.testing.assert_array_equal(x, np.full(9, 8.0))
