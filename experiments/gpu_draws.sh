@@ -27,6 +27,7 @@ t_end=$((SECONDS + limit))
 draw() {  # draw NAME SECONDS EVAL_ARGS TRAIN_ARGS...: train, then a 30 s evaluate of the result
   local name=$1 secs=$2 eargs=$3; shift 3
   local targs="$*"
+  [ "$secs" -gt 0 ] || return 1                                     # no time left (timeout 0: none)
   [ -s "$work/$name/eval30.json" ] && return 0                      # done in an earlier call
   [ -f "$work/$name/checkpoint.npz" ] || [ -f "$work/$name/stage1/checkpoint.npz" ] \
     && targs="--resume"                                             # cut off in an earlier call
@@ -46,7 +47,7 @@ python experiments/gpu_bare_step.py 64 >> "$log" 2>&1    # the GPU's bare rate a
 for k in $(seq 0 $((ncpu - 1))); do
   c0=$((2 + 2 * k))
   JAX_PLATFORMS=cpu taskset -c "$c0,$((c0 + 1))" bash -c "$(declare -f draw); log=$log work=$work; \
-    draw cpu$k $((limit - 15)) '' $cpu_args --seed $k" &
+    draw cpu$k $((t_end - SECONDS - 15)) '' $cpu_args --seed $k" &
 done
 k=0
 while [ $((t_end - SECONDS)) -gt 150 ]; do

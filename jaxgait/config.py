@@ -696,6 +696,11 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ConfigError(str(e).replace("GAParams.", "ga.")) from None
     if not (math.isfinite(cfg.select_seconds) and cfg.select_seconds >= 0):
         raise ConfigError(f"select_seconds must be >= 0 (0: no selection), got {cfg.select_seconds}")
+    if cfg.select_seconds > 0:                    # a horizon the simulator can run, checked now
+        try:
+            cfg.sim_params(cfg.select_seconds).check()
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"select_seconds: {e}") from None
     if not 1 <= cfg.select_candidates <= 4096:
         raise ConfigError(f"select_candidates must be in 1..4096, got {cfg.select_candidates}")
     if cfg.stage < 0:

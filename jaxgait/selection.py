@@ -8,14 +8,16 @@ generation, (x_g, C_g) for g = 1..G, and at the end, with ``select_seconds`` = T
     candidates  K = the ``select_candidates`` archive entries of lowest C_g (finite, distinct),
                 and the search's start genome x_0 (generation 0; a stage of a staged search
                 starts from the result of the one before, and must not end worse than it:
-                the search never evaluates x_0 itself)
+                CMA-ES never evaluates its centre x_0 itself, and the GA's archive holds x_0
+                only where it was its generation's best)
     choice      k* = argmin_k C_T(x_k),   C_T the same cost (:mod:`jaxgait.cost`, robust over
                 the config's samples) of one rollout over T_sel instead of t_f
 
 All candidates are simulated in one batch (:meth:`Simulator.evaluate`, with the early exit).
 This is model selection on a held-out horizon, as in SCONE's practice of re-evaluating the best
 of several optimisations before reporting one; it adds K · T_sel simulated seconds to the
-search's λ · G · t_f (with the defaults 16 × 20 s against 32 × 40 × 5 s: 5 %).
+search's λ · G · t_f, times R + 1 with R > 1 robust samples (a nominal rollout for the fall
+times, then the robust cost); the default run's stage 3: 13 × 30 s against 32 × 12 × 20 s (5 %).
 
 Shapes: D genes, G generations, K candidates.
 """
@@ -48,8 +50,9 @@ def candidates(archive: dict, k: int, extra=(), start=None) -> tuple[np.ndarray,
     """The k archive entries of lowest search cost, distinct genomes only, best first:
     (X (≤k(+1), D), C, generation). ``extra``: (x, f, generation) triples offered too (the
     search's best-ever individual, which is in the archive unless a checkpoint predates it).
-    ``start`` (D,): the start genome, appended last (search cost +inf, generation 0) unless it
-    is one of them."""
+    ``start`` (D,): the start genome, appended last unless it is one of them: with its search
+    cost and generation where the archive holds it (the GA's first generation may), else
+    search cost +inf and generation 0."""
     xs = [np.asarray(x, np.float64) for x in archive["x"]] + [np.asarray(e[0], np.float64) for e in extra]
     fs = list(archive["f"]) + [float(e[1]) for e in extra]
     gs = list(archive["generation"]) + [int(e[2]) for e in extra]
@@ -63,7 +66,11 @@ def candidates(archive: dict, k: int, extra=(), start=None) -> tuple[np.ndarray,
     X = [xs[i] for i in chosen]
     F, G = [fs[i] for i in chosen], [gs[i] for i in chosen]
     if start is not None and not any(np.array_equal(np.asarray(start, np.float64), x) for x in X):
-        X, F, G = X + [np.asarray(start, np.float64)], F + [np.inf], G + [0]
+        x0 = np.asarray(start, np.float64)
+        seen = [i for i in range(len(xs)) if np.isfinite(fs[i]) and np.array_equal(xs[i], x0)]
+        i0 = min(seen, key=lambda i: fs[i]) if seen else None   # evaluated by the search after all
+        X, F, G = (X + [x0], F + [np.inf if i0 is None else fs[i0]],
+                   G + [0 if i0 is None else gs[i0]])
     if not X:
         return np.zeros((0, 0)), np.zeros(0), np.zeros(0, int)
     return np.stack(X), np.asarray(F, np.float64), np.asarray(G, int)
@@ -82,7 +89,7 @@ def validate(sim, X: np.ndarray) -> dict:
         c = np.asarray(cost(out, sim.l_dist, sim.cost_params), np.float64)
     else:
         c = np.asarray(sim.cost(s), np.float64)
-    fallen = np.asarray(out.fallen, bool)
+    fallen = np.asarray(out.fallen, bool) | np.asarray(out.diverged, bool)   # neither walks
     t = np.where(fallen, np.asarray(out.fall_time, np.float64), sim.t_final)
     return {"cost": c, "fall_time_s": t, "fallen": fallen}
 

@@ -94,7 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", default=None, help="output directory (runs/latest)")
     p.add_argument("--select-seconds", dest="select_seconds", type=float, default=None, metavar="S",
                    help="choose the result among the best of each generation by the cost of an "
-                        "S-second rollout (0: off; default: the preset's)")
+                        "S-second rollout (0: off; default: the preset's; in a staged search, of "
+                        "every stage whose table does not set it)")
     p.add_argument("--refine-steps", dest="refine_steps", type=int, default=None)
     p.add_argument("--devices", type=int, default=None, help="devices to use (default: all)")
     p.add_argument("--init-from", dest="init_from", metavar="DIR", default=None,
@@ -142,6 +143,19 @@ def _next_stage(cfg: TrainConfig, root: Path) -> TrainConfig:
     return seeded_from(nxt, Path(cfg.out))
 
 
+def _resumed(saved: TrainConfig, flags: dict, out: Path) -> TrainConfig:
+    """``saved`` with this invocation's flags: those of :data:`RESUME_MUTABLE` applied, any
+    other that differs from the saved value refused (UsageError), ``out`` where it runs."""
+    for k, v in flags.items():
+        if k not in RESUME_MUTABLE and v != getattr(saved, k):
+            raise UsageError(f"--resume: {k} = {v!r} differs from the checkpoint's {getattr(saved, k)!r}")
+    changes = {k: v for k, v in flags.items() if k in RESUME_MUTABLE}
+    changes["out"] = str(out)
+    changes["progress"] = flags.get("progress", True)
+    return build_config(preset=saved.preset, overrides={**saved.to_dict(), **changes},
+                        layer_preset=False)
+
+
 def _resume_stages(root: Path, flags: dict):
     """(config, checkpoint or None) to continue a staged run whose last stage has no checkpoint
     yet, from its latest stage directory: that stage resumed, or, when it is done, the next one
@@ -151,17 +165,13 @@ def _resume_stages(root: Path, flags: dict):
     if not done:
         return None
     _, d = done[-1]
-    if (d / RESULT).exists():
+    if (d / RESULT).exists():                    # that stage done: the next one, started afresh
         _, _, saved = read_result(d)
-        return _next_stage(saved, root), None
+        nxt = _next_stage(saved, root)
+        return _resumed(nxt, flags, Path(nxt.out)), None
     ckpt = jio.load_checkpoint(d / CHECKPOINT)
     saved = TrainConfig.from_dict(ckpt.meta.get("config", {}), source=f"{d / CHECKPOINT}")
-    for k, v in flags.items():
-        if k not in RESUME_MUTABLE and v != getattr(saved, k):
-            raise UsageError(f"--resume: {k} = {v!r} differs from the checkpoint's {getattr(saved, k)!r}")
-    changes = {k: v for k, v in flags.items() if k in RESUME_MUTABLE and k != "out"}
-    return build_config(preset=saved.preset, overrides={**saved.to_dict(), **changes, "out": str(d)},
-                        layer_preset=False), ckpt
+    return _resumed(saved, flags, d), ckpt
 
 
 def run_stages(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
@@ -169,6 +179,10 @@ def run_stages(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
     """:func:`train` of ``cfg``, then of each stage still to come, each started from the result
     of the one before (a stage's directory is written by it alone, as by one ``train`` run)."""
     root = stage_root(cfg)
+    if overwrite and writer and cfg.stages:      # no stage of the run overwritten may survive it
+        for d in [root] + [p for p in root.glob("stage*") if p.name[5:].isdigit()]:
+            for name in OUTPUTS:
+                (d / name).unlink(missing_ok=True)
     while True:
         rc = train(cfg, gait, ckpt, overwrite=overwrite, n_devices=n_devices, writer=writer)
         if rc or not cfg.stages:
@@ -248,15 +262,7 @@ def prepare(args, *, writer: bool = True) -> tuple[TrainConfig, "jio.Checkpoint 
             return staged
     ckpt = jio.load_checkpoint(out / CHECKPOINT)             # CheckpointError: missing / corrupt
     saved = TrainConfig.from_dict(ckpt.meta.get("config", {}), source=f"{out / CHECKPOINT}")
-    for k, v in flags.items():
-        if k not in RESUME_MUTABLE and v != getattr(saved, k):
-            raise UsageError(f"--resume: {k} = {v!r} differs from the checkpoint's {getattr(saved, k)!r}")
-    changes = {k: v for k, v in flags.items() if k in RESUME_MUTABLE}
-    changes["out"] = str(out)                        # where the checkpoint was found
-    changes["progress"] = flags.get("progress", True)
-    cfg = build_config(preset=saved.preset, overrides={**saved.to_dict(), **changes},
-                       layer_preset=False)
-    return cfg, ckpt
+    return _resumed(saved, flags, out), ckpt                 # out: where the checkpoint was found
 
 
 def resolve_devices(cfg: TrainConfig) -> int:
@@ -528,6 +534,12 @@ def maybe_refine(sim, cfg: TrainConfig, best_s, best_cost) -> tuple[np.ndarray, 
     return np.asarray(best_s), float(r.cost_before if best_cost is None else best_cost), info
 
 
+def _process_count() -> int:
+    """jax.process_count() (1 in a single-process run)."""
+    import jax
+    return jax.process_count()
+
+
 def _process_index() -> int:
     """jax.process_index() (0 in a single-process run)."""
     import jax
@@ -607,7 +619,7 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
     result = write_outputs(out, sim, cfg, best_s, hist, summary, result)
     def fmt(c):
         return "n/a" if c is None else f"{c:.6g}"
-    chose_start = (select_info is not None
+    chose_start = (select_info is not None and not (refine_info and refine_info["used"])
                    and select_info["candidates"][select_info["chosen"]]["search_cost"] is None)
     label = "the start genome (chosen by the selection), cost" if chose_start else "search's best cost"
     print(f"{label} {best_cost:.6g} (re-simulated alone: cost_robust "
@@ -625,6 +637,10 @@ def main(argv=None) -> int:
         maybe_initialize_distributed()           # multi-host jobs (SLURM / JAX_COORDINATOR_ADDRESS)
         writer = _process_index() == 0
         cfg, ckpt = prepare(args, writer=writer)
+        if cfg.stages and _process_count() > 1:
+            raise UsageError("a staged search runs in one process (each stage starts from the "
+                             "result process 0 writes): run its stages as jobs of one stage each, "
+                             "with stages = [] and --init-from the stage before")
         gait = load_gait_data(cfg.data)
         n_devices = resolve_devices(cfg)
     except SystemExit as e:                 # --help

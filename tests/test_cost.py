@@ -58,3 +58,13 @@ def test_cost_params_check_names_the_bad_field_and_the_config_refuses_it(changes
         CostParams(**changes).check()
     with pytest.raises(jconfig.ConfigError, match=needle):
         jconfig.build_config(file_values={"cost": changes})
+
+
+def test_drift_term_adds_its_weight_times_the_summarys_drift():
+    """C(λ_d) − C(0) = λ_d · drift for every individual, and a drift of 0 costs nothing."""
+    import dataclasses
+    base = _summary([8.0] * 3, [[8, 8]] * 3)
+    s = dataclasses.replace(base, drift=jnp.asarray([0.0, 0.5, 3.0], jnp.float32))
+    c0 = np.asarray(cost(s, 10.0, CostParams()), np.float64)
+    c2 = np.asarray(cost(s, 10.0, CostParams(lam_drift=2.0)), np.float64)
+    np.testing.assert_allclose(c2 - c0, [0.0, 1.0, 6.0], rtol=1e-5, atol=1e-6)

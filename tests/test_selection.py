@@ -32,6 +32,11 @@ def test_candidates_are_the_k_best_distinct_finite_genomes_best_first():
     np.testing.assert_array_equal(X[:, 0], [1.0, 3.0])
     X, f, g = selection.candidates(selection.empty_archive(), 2, start=[7.0])
     assert X.shape == (1, 1) and g.tolist() == [0]
+    # a start genome that the search did evaluate (in the archive, below the k best) keeps its
+    # search cost and generation
+    X, f, g = selection.candidates(a, 1, start=[3.0])
+    np.testing.assert_array_equal(X[:, 0], [1.0, 3.0])
+    assert f[-1] == a["f"][a["x"].index([3.0])] and g[-1] == a["generation"][a["x"].index([3.0])]
 
 
 def test_choice_is_the_lowest_validation_cost_ties_to_the_better_search_cost():

@@ -55,6 +55,7 @@ def run_bad(capsys, tmp_path, argv, main=jtrain.main):
     (["--feedforward", "window"], "feedforward"),
     (["--select-seconds", "-1"], "select_seconds"),
     (["--select-seconds", "nan"], "select_seconds"),
+    (["--select-seconds", "1e-5"], "select_seconds: dt"),        # shorter than one step
 ])
 def test_bad_flags(capsys, tmp_path, argv, needle):
     out = tmp_path / "run"
@@ -691,30 +692,50 @@ STAGED = "[[stages]]\ngenerations = 1\nseed = 4\n"
 
 
 
-def test_staged_run_killed_in_its_first_stage_resumes_and_starts_the_next_from_its_result(
-        tiny_run, tmp_path, monkeypatch):
-    """A config with [[stages]], killed right after its first checkpoint and resumed with
-    ``--resume --out OUT``: the first stage (OUT/stage1) ends as the tiny run that was never
-    interrupted (the same genome and cost history, bit for bit), and the second (OUT) is the
-    stage's table laid over the first stage's saved config, started from its best genome."""
+def test_staged_run_killed_in_and_between_stages_resumes_and_starts_the_next_from_its_result(
+        tiny_run, tmp_path, monkeypatch, capsys):
+    """A config with [[stages]], killed right after its first checkpoint, resumed with
+    ``--resume --out OUT`` and killed again between its stages: the first stage (OUT/stage1)
+    ends as the tiny run that was never interrupted (the same genome and cost history, bit for
+    bit); a second resume refuses a flag that would change the next stage (--seed) and applies
+    one that may (--generations); the second stage (OUT) is the stage's table laid over the
+    first stage's saved config, started from its best genome. --overwrite then removes every
+    stage's files before its first stage starts."""
     conf = tmp_path / "staged.toml"
     conf.write_text(STAGED)
     out = tmp_path / "staged"
     _killed_after_first_checkpoint(monkeypatch, TINY + ["--config", str(conf), "--out", str(out)])
     assert not (out / "checkpoint.npz").exists() and (out / "stage1" / "checkpoint.npz").exists()
     assert not (out / "stage1" / "result.json").exists()
-    assert jtrain.main(["--resume", "--out", str(out), "--no-progress"]) == 0
+
+    def die(*a, **k):
+        raise KeyboardInterrupt                   # stage 1 done, stage 2 not yet started
+    with monkeypatch.context() as m:
+        m.setattr(jtrain, "_next_stage", die)
+        assert jtrain.main(["--resume", "--out", str(out), "--no-progress"]) == 130
+    assert (out / "stage1" / "result.json").exists() and not (out / "checkpoint.npz").exists()
+    assert jtrain.main(["--resume", "--out", str(out), "--seed", "9"]) == 2
+    assert "seed" in capsys.readouterr().err and not (out / "checkpoint.npz").exists()
+    assert jtrain.main(["--resume", "--out", str(out), "--no-progress", "--generations", "2"]) == 0
+
     first, last = (jio.read_json(d / "result.json") for d in (out / "stage1", out))
     base = jio.read_json(tiny_run / "result.json")
     assert first["best_s"] == base["best_s"] and first["cost_history"] == base["cost_history"]
     assert first["config"]["stage"] == 0 and first["config"]["stages"] == [{"generations": 1, "seed": 4}]
     want = jconfig.stage_config(jconfig.TrainConfig.from_dict(first["config"])).to_dict()
     cl = last["config"]
-    assert (cl["stage"], cl["stages"], cl["generations"], cl["seed"]) == (1, [], 1, 4)
-    # only where it runs and where it starts (the first stage's genome, seeded: init_default)
-    assert {k for k in want if cl[k] != want[k]} == {"out", "controller", "init_default"}
+    assert (cl["stage"], cl["stages"], cl["generations"], cl["seed"]) == (1, [], 2, 4)
+    # only where it runs, where it starts (the first stage's genome, seeded: init_default) and
+    # the generations of the resume's flag
+    assert {k for k in want if cl[k] != want[k]} == {"out", "controller", "init_default", "generations"}
     np.testing.assert_array_equal(np.float32(cl["controller"]["values"]["s"]), np.float32(first["best_s"]))
-    assert len(last["cost_history"]["best"]) == 1
+    assert len(last["cost_history"]["best"]) == 2
+
+    _killed_after_first_checkpoint(monkeypatch, TINY + ["--config", str(conf), "--out", str(out),
+                                                        "--overwrite"])
+    assert (out / "stage1" / "checkpoint.npz").exists()
+    assert not any((out / d / f).exists() for d in (".", "stage1") for f in ("result.json", "metrics.json"))
+    assert not (out / "checkpoint.npz").exists()
 
 
 def test_selection_keeps_the_start_genome_when_the_search_found_nothing_better():
