@@ -65,12 +65,13 @@ def candidates(archive: dict, k: int, extra=(), start=None) -> tuple[np.ndarray,
         chosen.append(int(i))
     X = [xs[i] for i in chosen]
     F, G = [fs[i] for i in chosen], [gs[i] for i in chosen]
-    if start is not None and not any(np.array_equal(np.asarray(start, np.float64), x) for x in X):
-        x0 = np.asarray(start, np.float64)
+    x0 = None if start is None else np.asarray(start, np.float64)
+    if x0 is not None and not any(np.array_equal(x0, x) for x in X):
         seen = [i for i in range(len(xs)) if np.isfinite(fs[i]) and np.array_equal(xs[i], x0)]
-        i0 = min(seen, key=lambda i: fs[i]) if seen else None   # evaluated by the search after all
-        X, F, G = (X + [x0], F + [np.inf if i0 is None else fs[i0]],
-                   G + [0 if i0 is None else gs[i0]])
+        i0 = min(seen, key=fs.__getitem__, default=None)     # evaluated by the search after all
+        X.append(x0)
+        F.append(np.inf if i0 is None else fs[i0])
+        G.append(0 if i0 is None else gs[i0])
     if not X:
         return np.zeros((0, 0)), np.zeros(0), np.zeros(0, int)
     return np.stack(X), np.asarray(F, np.float64), np.asarray(G, int)
@@ -94,7 +95,7 @@ def validate(sim, X: np.ndarray) -> dict:
     return {"cost": c, "fall_time_s": t, "fallen": fallen}
 
 
-def choose(X, search_cost, generation, validation: dict, seconds: float) -> tuple[int, dict]:
+def choose(search_cost, generation, validation: dict, seconds: float) -> tuple[int, dict]:
     """(k*, the record written to result.json["selection"]): the candidate of lowest C_T, ties
     to the better search cost (candidates come best first)."""
     c = np.asarray(validation["cost"], np.float64)

@@ -121,6 +121,12 @@ def _holds_run(out: Path) -> bool:
     return (out / CHECKPOINT).exists() or (out / RESULT).exists()
 
 
+def _clear_outputs(out: Path) -> None:
+    """Remove the files a run writes (:data:`OUTPUTS`) from ``out`` (--overwrite)."""
+    for name in OUTPUTS:
+        (out / name).unlink(missing_ok=True)
+
+
 # --------------------------------------------------------------------------------------------
 # Staged searches (TrainConfig.stages): stage i in ROOT/stage{i+1}, the last one in ROOT
 # --------------------------------------------------------------------------------------------
@@ -134,6 +140,12 @@ def stage_dir(root: Path, cfg: TrainConfig) -> Path:
 def stage_root(cfg: TrainConfig) -> Path:
     """ROOT of a stage's saved config (the parent of its directory while stages follow it)."""
     return Path(cfg.out).parent if cfg.stages else Path(cfg.out)
+
+
+def _stage_dirs(root: Path) -> list[Path]:
+    """ROOT/stage1, ROOT/stage2, ... that exist, in stage order."""
+    found = [(int(p.name[5:]), p) for p in root.glob("stage*") if p.name[5:].isdigit()]
+    return [p for _, p in sorted(found)]
 
 
 def _next_stage(cfg: TrainConfig, root: Path) -> TrainConfig:
@@ -160,11 +172,10 @@ def _resume_stages(root: Path, flags: dict):
     """(config, checkpoint or None) to continue a staged run whose last stage has no checkpoint
     yet, from its latest stage directory: that stage resumed, or, when it is done, the next one
     started; None when ROOT holds no stage."""
-    done = sorted((int(p.name[5:]), p) for p in root.glob("stage*")
-                  if p.name[5:].isdigit() and _holds_run(p))
+    done = [p for p in _stage_dirs(root) if _holds_run(p)]
     if not done:
         return None
-    _, d = done[-1]
+    d = done[-1]
     if (d / RESULT).exists():                    # that stage done: the next one, started afresh
         _, _, saved = read_result(d)
         nxt = _next_stage(saved, root)
@@ -180,9 +191,8 @@ def run_stages(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
     of the one before (a stage's directory is written by it alone, as by one ``train`` run)."""
     root = stage_root(cfg)
     if overwrite and writer and cfg.stages:      # no stage of the run overwritten may survive it
-        for d in [root] + [p for p in root.glob("stage*") if p.name[5:].isdigit()]:
-            for name in OUTPUTS:
-                (d / name).unlink(missing_ok=True)
+        for d in [root] + _stage_dirs(root):
+            _clear_outputs(d)
     while True:
         rc = train(cfg, gait, ckpt, overwrite=overwrite, n_devices=n_devices, writer=writer)
         if rc or not cfg.stages:
@@ -501,7 +511,7 @@ def maybe_select(cfg: TrainConfig, gait, archive: dict, best_s, best_cost: float
         return np.asarray(best_s), float(best_cost), None
     sim_v = build_simulator(cfg, gait, t_final=cfg.select_seconds)
     t0 = time.perf_counter()
-    k, info = selection.choose(X, f, g, selection.validate(sim_v, X), cfg.select_seconds)
+    k, info = selection.choose(f, g, selection.validate(sim_v, X), cfg.select_seconds)
     info["wall_s"] = time.perf_counter() - t0
     row = info["candidates"][k]
     what = ("the start genome (" if row["search_cost"] is None else
@@ -555,8 +565,7 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
     if writer:
         out.mkdir(parents=True, exist_ok=True)
         if overwrite:
-            for name in OUTPUTS:
-                (out / name).unlink(missing_ok=True)
+            _clear_outputs(out)
     params = cfg.search_params()
     state, hist, _ = initial_state(cfg, params, ckpt)
     t0 = time.perf_counter()

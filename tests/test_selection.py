@@ -40,14 +40,13 @@ def test_candidates_are_the_k_best_distinct_finite_genomes_best_first():
 
 
 def test_choice_is_the_lowest_validation_cost_ties_to_the_better_search_cost():
-    X = np.zeros((3, 1))
     val = {"cost": np.array([4.0, 2.0, 2.0]), "fall_time_s": np.array([3.0, 20.0, 20.0]),
            "fallen": np.array([True, False, False])}
-    k, info = selection.choose(X, [1.0, 2.0, 3.0], [7, 8, 9], val, 20.0)
+    k, info = selection.choose([1.0, 2.0, 3.0], [7, 8, 9], val, 20.0)
     assert k == 1 and info["chosen"] == 1 and info["candidates"][0]["fallen"]
     val["cost"] = np.array([np.nan, 5.0, 6.0])
-    assert selection.choose(X, [1.0, 2.0, 3.0], [7, 8, 9], val, 20.0)[0] == 1
+    assert selection.choose([1.0, 2.0, 3.0], [7, 8, 9], val, 20.0)[0] == 1
     # the start genome (search cost +inf, recorded as None) wins when it walks best
     val["cost"] = np.array([9.0, 8.0, 1.0])
-    k, info = selection.choose(X, [1.0, 2.0, np.inf], [7, 8, 0], val, 20.0)
+    k, info = selection.choose([1.0, 2.0, np.inf], [7, 8, 0], val, 20.0)
     assert k == 2 and info["candidates"][2]["search_cost"] is None
