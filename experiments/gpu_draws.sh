@@ -8,6 +8,7 @@
 #       twostage  the 5 s default run (--preset reflex-5s) with --select-seconds 10, then
 #                 experiments/configs/default_stage2_10s.toml --init-from it
 #       staged    the default run (train with no config: the staged search, DEFAULT_STAGES)
+#       same      the CPU draws' run (CPU_CONFIG), seeds NCPU, NCPU+1, ... (so no seed repeats)
 # Usage: bash experiments/gpu_draws.sh OUT [LIMIT (s)] [NCPU] [CPU_CONFIG] [GPU_MODE]
 #   (CPU_CONFIG "-": the 5 s default run of before 2026-12-22, --preset reflex-5s, with
 #   --select-seconds 20; "default": the default run, the staged search)
@@ -16,7 +17,8 @@
 # time limit cut off (train --resume) and skips those done, so a search longer than one call's
 # limit takes two.
 # OUT gets gpu.txt, log.txt and draws.tgz (each draw's result.json, metrics.json,
-# cost_history.csv, eval30.json and log; no figures, trajectories or checkpoints).
+# cost_history.csv, checkpoints, eval30.json (8 round-off replicas) and log; no figures or
+# trajectories). Unpacked into DRAWS here and carried, it continues the draws on a fresh machine.
 set -u
 out=$1
 limit=${2:-540}; ncpu=${3:-6}; cpu_config=${4:--}; gpu_mode=${5:-robust3}
@@ -47,7 +49,7 @@ python experiments/gpu_bare_step.py 64 >> "$log" 2>&1    # the GPU's bare rate a
 for k in $(seq 0 $((ncpu - 1))); do
   c0=$((2 + 2 * k))
   JAX_PLATFORMS=cpu taskset -c "$c0,$((c0 + 1))" bash -c "$(declare -f draw); log=$log work=$work; \
-    draw cpu$k $((t_end - SECONDS - 15)) '' $cpu_args --seed $k" &
+    draw cpu$k $((t_end - SECONDS - 15)) '--replicas 8' $cpu_args --seed $k" &
 done
 k=0
 while [ $((t_end - SECONDS)) -gt 150 ]; do
@@ -58,12 +60,13 @@ while [ $((t_end - SECONDS)) -gt 150 ]; do
               draw gpu${k}b $((t_end - SECONDS)) "--replicas 8" \
                 --config experiments/configs/default_stage2_10s.toml --init-from $work/gpu${k}a --seed $k ;;
     staged) draw gpu$k $((t_end - SECONDS)) "--replicas 8" --seed $k ;;
+    same) draw gpu$k $((t_end - SECONDS)) "--replicas 8" $cpu_args --seed $((ncpu + k)) ;;
   esac
   k=$((k + 1))
 done
 wait
 tar czf "$out/draws.tgz" -C "$work" --exclude='*.sto' --exclude='*.mot' --exclude='*.png' \
-  --exclude='model.xml' --exclude='checkpoint.npz' .
+  --exclude='model.xml' .   # checkpoints kept: a draw cut off resumes from them on a fresh machine
 grep -v -i warp "$log" | tail -30
 for f in "$work"/*/eval30.json; do   # fall time (None: none), speed, replicas that walk 30 s
   python -c "import json; d=json.load(open('$f')); print('$f', d.get('fall_time_s'), d.get('mean_speed_mps'), (d.get('replicas') or {}).get('walked_full_horizon'))" 2>/dev/null

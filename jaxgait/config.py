@@ -32,7 +32,9 @@ Example (TOML)::
 
 Presets (numbers easy to change; see docs/results.md):
 
-* ``default``: what runs with no flags: ``reflex``, the muscles alone (no torque motors).
+* ``default``: what runs with no flags: ``reflex``, the muscles alone (no torque motors), a
+  staged search (DEFAULT_STAGES) with multi-rate stepping (DEFAULT_SIM).
+* ``reflex-5s``: the default run of before 2026-12-22: its first stage alone, with the plain step.
 * ``reflex``: the [GH10] reflex controller, CMA-ES from the published gains (= ``default``).
 * ``reflex-gpu``: the robust search (5 initial conditions, the worst counts; initial-state genes),
   meant to start from a walker with ``--init-from`` (docs/results.md §0.1).
@@ -71,6 +73,22 @@ OPTIMIZERS = ("ga", "cmaes")
 def _recorded_sim() -> dict:
     """Today's SimParams defaults of the choices every config records (params.RECORDED_SIM)."""
     return {k: getattr(SimParams, k) for k in RECORDED_SIM}
+
+
+#: The default run's step (TrainConfig.sim), since 2026-12-22: multi-rate stepping (MJX's M and
+#: bias forces once per body step of 4 × dt, everything stiff at every dt), the bookkeeping once
+#: per body step and the 9 × 9 solve by unrolled Gauss–Jordan elimination (docs/simulation.md,
+#: "Multi-rate stepping"; decimation 20 so that a recorded frame ends a body step, 5 ms). A search
+#: generation at population 32 runs 1.9 × the plain step on the 2-core EPYC, and 11 draws of the
+#: default search with it walked 30 s in 8, against 3 of 6 with the plain step
+#: (docs/results.md §0.29). Every other preset keeps the plain step (PLAIN_SIM).
+DEFAULT_SIM = {"substeps": 4, "bookkeeping": "body", "solver": "gauss", "decimation": 20}
+#: A preset's ``sim`` table that keeps SimParams' own defaults: MJX at every step of dt, LU.
+PLAIN_SIM: dict = {}
+
+
+def _default_sim() -> dict:
+    return {**_recorded_sim(), **DEFAULT_SIM}
 
 
 class ConfigError(ValueError):
@@ -130,8 +148,9 @@ class TrainConfig:
     #: perturbed initial conditions; the worst cost counts. 1 = the paper's single rollout.
     robust_samples: int = 1
     #: Further SimParams fields (``[sim]`` table). Always holds the step's numerical choices
-    #: (params.RECORDED_SIM), so that a saved run keeps them whatever the defaults become.
-    sim: dict = field(default_factory=_recorded_sim)
+    #: (params.RECORDED_SIM), so that a saved run keeps them whatever the defaults become. The
+    #: default run's are DEFAULT_SIM (multi-rate stepping); a preset's ``sim`` table replaces it.
+    sim: dict = field(default_factory=_default_sim)
     #: Gait data file (None: the embedded default data).
     data: str | None = None
     #: The muscle set ("gh10" physiological, the default; "kimjo" = [KJ] Table 2 as printed).
@@ -301,7 +320,7 @@ GPU_SIM = {"solver": "gauss", "unroll": "all"}
 PRESETS: dict[str, dict[str, Any]] = {
     # The paper-faithful controller on a 2-core CPU: 64 x 5 s x 20 generations.
     "quick": {**GA_BASE, "population": 64, "generations": 20, "t_final": 5.0,
-              "controller": PAPER_CONTROLLER},
+              "controller": PAPER_CONTROLLER, "sim": PLAIN_SIM},
     # The full run of [KJ] §3 on one GPU: population 4096, 30 generations, t_f = 10 s.
     "paper": {**GA_BASE, "population": 4096, "generations": 30, "t_final": 10.0, "elite": 16,
               "tournament": 4, "controller": PAPER_CONTROLLER, "sim": dict(GPU_SIM)},
@@ -314,6 +333,7 @@ WALK_TUNED = ("theta_des", "reserve_kp", "reserve_kd", "reserve_ankle", "reserve
               "reserve_torso_kd", "reserve_cd", "reserve_cv", "reserve_ff")
 WALK = {
     **GA_BASE,
+    "sim": PLAIN_SIM,
     "robust_samples": 3,
     "muscles": "kimjo",
     "controller": {"parts": ["feedforward", "trunk", "reserve"], "clock": "sync",
@@ -331,9 +351,10 @@ PRESETS["walk-track"] = {
 }
 
 #: ``reflex`` is the default run (the TrainConfig defaults), named; ``reflex-5s`` its first
-#: stage alone (the default run before 2026-12-22, e.g. experiments/results/cpu_reflex_default).
+#: stage alone with the plain step (the default run before 2026-12-22, e.g.
+#: experiments/results/cpu_reflex_default).
 PRESETS["reflex"] = {}
-PRESETS["reflex-5s"] = {"stages": []}
+PRESETS["reflex-5s"] = {"stages": [], "sim": PLAIN_SIM}
 #: The robust search's cost: REFLEX_COST with a minimum speed inside the walking target
 #: (1.2-1.65 m/s), a GRF weight that makes a heel-strike spike cost as much as the barrier, and the
 #: barrier's exponent clipped at 4 (e⁴ ≈ 55 per unit of time spent fallen instead of ~3e4) so a

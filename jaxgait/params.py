@@ -758,9 +758,11 @@ class SimParams:
 
 #: The numerical choices of SimParams that every config records in its ``sim`` table
 #: (config.build_config), so that a saved run keeps them whatever the defaults become, and the
-#: values of the runs saved before they were recorded (2026-12-21; the defaults then).
-RECORDED_SIM = ("solver", "unroll", "unroll_body")
-LEGACY_SIM = {"solver": "lu", "unroll": "none", "unroll_body": 1}
+#: values of the runs saved before they were recorded (the solver and loops since 2026-12-21,
+#: the sub-steps and bookkeeping since 2026-12-22; the defaults then, which are still
+#: SimParams' own: the default run's ``[sim]`` table, config.DEFAULT_SIM, differs from them).
+RECORDED_SIM = ("solver", "unroll", "unroll_body", "substeps", "bookkeeping")
+LEGACY_SIM = {"solver": "lu", "unroll": "none", "unroll_body": 1, "substeps": 1, "bookkeeping": "substep"}
 
 
 @dataclass(frozen=True)

@@ -78,7 +78,8 @@ def test_bad_flags(capsys, tmp_path, argv, needle):
     ("bad_syntax.toml", "population = = 3\n", "parse"),
     ("unknown_preset.toml", 'preset = "huge"\n', "preset"),
     ("config.yaml", "population: 3\n", "format"),
-    ("substeps.toml", "[sim]\nsubsteps = 4\n", "decimation = 10"),
+    ("substeps.toml", "[sim]\nsubsteps = 4\ndecimation = 10\n", "decimation = 10"),
+    ("substeps_plain.toml", "preset = \"quick\"\n[sim]\nsubsteps = 4\n", "decimation = 10"),
     ("substeps_tf.toml", "t_final = 1.0005\n[sim]\nsubsteps = 4\ndecimation = 20\n", "t_final / dt = 4002"),
     ("substeps_euler.toml", "[sim]\nsubsteps = 2\nintegrator = \"mjx_euler\"\n", "implicit"),
     ("robust_design.toml", "[sim]\nrobust_design = \"axis\"\n", "robust_design"),
@@ -332,30 +333,43 @@ def test_presets_valid_and_paper_numbers():
 
 
 def test_gpu_presets_solve_by_gauss_jordan_and_saved_runs_keep_their_solver():
-    """The GPU presets' step solves (M - dt D) q̈ = Q by Gauss–Jordan with its loops unrolled,
-    the CPU default by LU with loops; every config records those choices, and a run saved
-    before they were recorded (its ``sim`` table without them) re-simulates with LU and loops,
-    what it was trained with, whatever the presets or the SimParams defaults say now."""
+    """The GPU presets' step solves (M - dt D) q̈ = Q by Gauss–Jordan with its loops unrolled;
+    the default run's step is multi-rate (4 sub-steps, body-rate bookkeeping, Gauss–Jordan,
+    loops rolled); the other CPU presets keep the plain step (LU, MJX at every step). Every
+    config records those choices, and a run saved before they were recorded (its ``sim`` table
+    without them) re-simulates with the plain step it was trained with, whatever the presets or
+    the SimParams defaults say now."""
     for name in ("paper", "reflex-gpu", "walk-gpu"):
         sp = jconfig.build_config(preset=name).sim_params()
-        assert (sp.solver, sp.unroll) == ("gauss", "all"), name
-    for name in ("default", "quick", "walk", "hybrid"):
+        assert (sp.solver, sp.unroll, sp.substeps) == ("gauss", "all", 1), name
+    for name in ("default", "reflex"):
         sp = jconfig.build_config(preset=name).sim_params()
-        assert (sp.solver, sp.unroll) == ("lu", "none"), name
+        assert (sp.solver, sp.unroll, sp.substeps, sp.bookkeeping, sp.decimation) == \
+            ("gauss", "none", 4, "body", 20), name
+    for name in ("quick", "walk", "walk-track", "hybrid", "reflex-5s"):
+        sp = jconfig.build_config(preset=name).sim_params()
+        assert (sp.solver, sp.unroll, sp.substeps, sp.bookkeeping) == ("lu", "none", 1, "substep"), name
     saved = jconfig.build_config(preset="reflex-gpu").to_dict()
-    assert {"solver", "unroll", "unroll_body"} <= set(saved["sim"])
+    assert {"solver", "unroll", "unroll_body", "substeps", "bookkeeping"} <= set(saved["sim"])
     default_run = jconfig.build_config(preset="default").to_dict()
-    assert default_run["sim"]["solver"] == "lu"
+    assert (default_run["sim"]["solver"], default_run["sim"]["substeps"]) == ("gauss", 4)
     del saved["sim"]["solver"], saved["sim"]["unroll"]
     back = jconfig.TrainConfig.from_dict(saved)
     assert (back.sim_params().solver, back.sim_params().unroll) == ("lu", "none")
     assert back.sim["robust_dpitch"] == 0.05
+    # a default-preset run saved before 2026-12-22 (sim table without substeps or bookkeeping)
+    # keeps the plain step, though today's default run is multi-rate
+    old = jconfig.build_config(preset="reflex-5s").to_dict() | {"preset": "default"}
+    del old["sim"]["substeps"], old["sim"]["bookkeeping"]
+    sp = jconfig.TrainConfig.from_dict(old).sim_params()
+    assert (sp.substeps, sp.bookkeeping, sp.solver) == (1, "substep", "lu")
     # a recorded choice survives a change of the default
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(jconfig.SimParams, "solver", "gauss")
-        assert jconfig.build_config(preset="default").sim_params().solver == "gauss"
+        mp.setattr(jconfig, "DEFAULT_SIM", {**jconfig.DEFAULT_SIM, "solver": "lu", "substeps": 2})
+        now = jconfig.build_config(preset="default").sim_params()
+        assert (now.solver, now.substeps) == ("lu", 2)
         kept = jconfig.TrainConfig.from_dict(default_run)
-    assert kept.sim_params().solver == "lu"
+    assert (kept.sim_params().solver, kept.sim_params().substeps) == ("gauss", 4)
 
 
 # ---------------------------------------------------------------------------------------------
