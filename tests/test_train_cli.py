@@ -770,3 +770,27 @@ def test_selection_keeps_the_start_genome_when_the_search_found_nothing_better()
     assert rows[0]["fall_time_s"] < rows[1]["fall_time_s"] < 0.6 and rows[0]["cost"] > rows[1]["cost"]
     assert info["chosen"] == 1 and f is None
     np.testing.assert_array_equal(x, np.full(9, 8.0))
+
+
+@pytest.mark.parametrize("config_file, result_dir, skip", [
+    ("reflex_seed3_stride", "cpu_reflex_seed3_stride", ()),
+    ("reflex_seed3_stride_vmin_axes_mean16", "cpu_reflex_seed3_stride_vmin_axes_mean16", ()),
+    ("reflex_gpu_3j", "reflex_gpu_h100_3j", ()),
+    ("reflex_seed3_3k_cpu", "cpu_reflex_seed3_3k", ()),
+    ("reflex_gpu_r0", "reflex_gpu_h100_r0", ()),
+    # searched on the CPU with the reflex-gpu preset before its loops were unrolled (2026-12-21):
+    # the preset now names unroll = "all", which the CPU backend ignores (simulation._unroll)
+    ("reflex_cpu_axes_hc", "cpu_reflex_axes_hc", ("unroll",)),
+])
+def test_committed_configs_still_build_the_step_their_results_were_trained_with(config_file, result_dir, skip):
+    """A config file in experiments/configs, loaded today, gives the numerical step (sub-steps,
+    bookkeeping, solver, loops, decimation, dt) that the committed result it made recorded, so
+    the documented command re-runs that search whatever the default run's step has become."""
+    root = Path(__file__).resolve().parent.parent / "experiments"
+    cfg = jconfig.build_config(file_values=jconfig.load_config_file(root / "configs" / f"{config_file}.toml"))
+    saved = json.loads((root / "results" / result_dir / "result.json").read_text())["config"]
+    trained = jconfig.TrainConfig.from_dict(saved).sim_params()
+    now = cfg.sim_params()
+    for k in ("substeps", "bookkeeping", "solver", "unroll", "unroll_body", "decimation", "dt"):
+        if k not in skip:
+            assert getattr(now, k) == getattr(trained, k), k
