@@ -79,8 +79,8 @@ def _recorded_sim() -> dict:
 #: bias forces once per body step of 4 × dt, everything stiff at every dt), the bookkeeping once
 #: per body step and the 9 × 9 solve by unrolled Gauss–Jordan elimination (docs/simulation.md,
 #: "Multi-rate stepping"; decimation 20 so that a recorded frame ends a body step, 5 ms). A search
-#: generation at population 32 runs 1.9 × the plain step on the 2-core EPYC, and 11 draws of the
-#: default search with it walked 30 s in 8, against 3 of 6 with the plain step
+#: generation at population 32 runs 1.9 × the plain step on the 2-core EPYC, and 15 draws of the
+#: default search with it walked 30 s in 12 (7 of 7 on the EPYC), against 3 of 6 with the plain step
 #: (docs/results.md §0.29). Every other preset keeps the plain step (PLAIN_SIM).
 DEFAULT_SIM = {"substeps": 4, "bookkeeping": "body", "solver": "gauss", "decimation": 20}
 #: A preset's ``sim`` table that keeps SimParams' own defaults: MJX at every step of dt, LU.
