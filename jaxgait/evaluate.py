@@ -431,6 +431,8 @@ def main(argv=None) -> int:
     try:
         args = build_parser().parse_args(argv)
         push, write_dir = _validate(args)
+        from . import compile_cache
+        compile_cache.enable(PROG)
         result = read_json(Path(args.out_dir) / "result.json")
     except SystemExit as e:                                  # --help
         return int(e.code or 0)

@@ -52,6 +52,9 @@ def shard_evaluate(evaluate_fn, n_devices: int | None = None):
 
     With one device the function is returned unchanged. The wrapper is traceable (use it inside
     ``jax.jit``); it pads P up to a multiple of the device count and returns exactly P costs.
+    An ``evaluate_fn`` that returns a tuple (costs (P,), *aux) gets (P costs, *aux) back: aux
+    values are of the padded batch (the padding repeats individual 0, so a max or min over it
+    is the population's).
     """
     mesh = population_mesh(n_devices)
     n = mesh.devices.size
@@ -66,9 +69,10 @@ def shard_evaluate(evaluate_fn, n_devices: int | None = None):
         if pp > p:
             pop = jnp.concatenate([pop, jnp.broadcast_to(pop[:1], (pp - p,) + pop.shape[1:])])
         pop = jax.lax.with_sharding_constraint(pop, split)
-        cost = evaluate_fn(pop)
-        cost = jax.lax.with_sharding_constraint(cost, whole)
-        return cost[:p]
+        out = evaluate_fn(pop)
+        cost, aux = (out[0], tuple(out[1:])) if isinstance(out, tuple) else (out, ())
+        cost = jax.lax.with_sharding_constraint(cost, whole)[:p]
+        return (cost, *aux) if aux else cost
 
     sharded.n_devices = n
     return sharded

@@ -632,10 +632,9 @@ def rollout_one(st: Statics, mx, data0, genome, tables: Tables, q0_legs, qd0_leg
     return _summarize(st, state, traj)
 
 
-def _report_horizon(report, out: Summary, t_final: float) -> None:
-    """Call ``report(max fall_time / t_f)`` on the host (Simulator.cost_fn's ``report``)."""
-    if report is not None:
-        jax.debug.callback(report, jnp.max(out.fall_time) / t_final)
+def _horizon_fraction(out: Summary, t_final: float):
+    """max fall_time / t_f of a batch (Simulator.cost_fn's ``with_horizon``): () float."""
+    return jnp.max(out.fall_time) / t_final
 
 
 def _chunked(one, state: SimState, n_steps: int, chunk: int, unroll: int = 1) -> SimState:
@@ -806,12 +805,12 @@ class Simulator:
     def _robust_pushes(self) -> bool:
         return self.sim_params.robust_design == "axes" and bool(self.sim_params.robust_push)
 
-    def _cost_impl(self, s_batch, early_exit=False, report=None):
+    def _cost_impl(self, s_batch, early_exit=False, with_horizon=False):
         s_batch = s_batch.astype(self.dtype)
         if self.sim_params.robust_samples <= 1:
             out = jax.vmap(lambda s: self._rollout(s, early_exit=early_exit))(s_batch)
-            _report_horizon(report, out, self.t_final)
-            return cost_fn(out, self.l_dist, self.cost_params)
+            c = cost_fn(out, self.l_dist, self.cost_params)
+            return (c, _horizon_fraction(out, self.t_final)) if with_horizon else c
         # Robustness (SimParams.robust_samples): vmap over individual × perturbation, reduce per
         # individual.
         fv, dp, push = self._perturbations()
@@ -820,9 +819,9 @@ class Simulator:
         f_k = jax.vmap(lambda s, fvk, dpk, pk: self._rollout(s, fvk, dpk, early_exit=early_exit, push=pk),
                        in_axes=(None, 0, 0, None if push is None else 0))
         out = jax.vmap(lambda s: f_k(s, fv, dp, push))(s_batch)        # leading (P, K)
-        _report_horizon(report, out, self.t_final)
         c = cost_fn(out, self.l_dist, self.cost_params)
-        return jnp.max(c, axis=1) if self.sim_params.robust_reduce == "max" else jnp.mean(c, axis=1)
+        c = jnp.max(c, axis=1) if self.sim_params.robust_reduce == "max" else jnp.mean(c, axis=1)
+        return (c, _horizon_fraction(out, self.t_final)) if with_horizon else c
 
     # public API -----------------------------------------------------------------------------
     def _check(self, s_batch):
@@ -845,12 +844,13 @@ class Simulator:
         jitted, with the early exit (not reverse-differentiable: use :meth:`cost_fn`)."""
         return self._cost(self._check(s_batch))
 
-    def cost_fn(self, early_exit: bool = False, report=None):
+    def cost_fn(self, early_exit: bool = False, with_horizon: bool = False):
         """The pure function s_batch -> (P,) costs. ``early_exit=False`` (default): plain scans,
         to compose with jax.grad; ``True``: the early-exit loop (forward only, faster).
 
-        ``report`` (optional): a host function called (``jax.debug.callback``) with the batch's
-        longest rollout as a fraction of t_f, max fall_time / t_f ∈ (0, 1], each time the
-        function runs: with the early exit, the share of the horizon the batch's loop ran
-        (``train``'s time estimate). It does not change the costs."""
-        return functools.partial(self._cost_impl, early_exit=early_exit, report=report)
+        ``with_horizon=True``: s_batch -> ((P,) costs, h), h = max fall_time / t_f ∈ (0, 1] the
+        batch's longest rollout as a fraction of t_f: with the early exit, the share of the
+        horizon the batch's loop ran (``train``'s time estimate). An output, not a host
+        callback, so that a program holding it can be kept in JAX's persistent compilation
+        cache (:mod:`jaxgait.compile_cache`), which refuses programs with host callbacks."""
+        return functools.partial(self._cost_impl, early_exit=early_exit, with_horizon=with_horizon)

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from . import io as jio
-from . import optimizers, selection
+from . import compile_cache, optimizers, selection
 from .config import (PAPER_S, PRESETS, ConfigError, TrainConfig, build_config, load_config_file,
                      stage_config)
 from .evaluate import (DataError, UsageError, _Parser, build_simulator, load_gait_data,
@@ -335,10 +335,20 @@ def _progress(cfg: TrainConfig, start: int):
 
 
 def compiled_generation(state, evaluate_fn, params, optimizer: str = "ga"):
-    """The jitted generation step (ask -> evaluate -> tell), compiled ahead of time so that its
-    compilation is timed apart from the first generation: (step(state) -> state, seconds)."""
+    """The jitted generation (ask -> evaluate -> tell, the optimizer's ``generation_step``) that
+    also returns the evaluation's auxiliary output, compiled ahead of time so that its
+    compilation is timed apart from the first generation: (step(state) -> (state, aux),
+    seconds). ``evaluate_fn``: (P, D) -> ((P,) costs, aux)."""
+    import jax
+    opt = optimizers.get(optimizer)
+
+    def generation(st):
+        pop, st = opt.ask(st, params)
+        cost, aux = evaluate_fn(pop)
+        return opt.tell(st, pop, cost, params), aux
+
     t0 = time.perf_counter()
-    step = optimizers.get(optimizer).generation_step.lower(state, evaluate_fn, params).compile()
+    step = jax.jit(generation).lower(state).compile()
     return step, time.perf_counter() - t0
 
 
@@ -375,16 +385,13 @@ def run_ga(sim, cfg: TrainConfig, params, state, hist: dict, out: Path, n_device
            writer: bool = True):
     """Generations until cfg.generations, a checkpoint after each (by the writer process);
     returns (state, hist, timing)."""
-    import jax
-
     from .sharding import shard_evaluate
 
     opt = optimizers.get(cfg.optimizer)
     # one batched call over the whole population, its axis split over n_devices devices; the
-    # rollouts stop early once every individual has fallen (Simulator.cost_fn(early_exit=True))
-    horizon = []                       # each generation's longest rollout / t_f (host callback)
-    evaluate_fn = shard_evaluate(sim.cost_fn(early_exit=True, report=lambda f: horizon.append(float(f))),
-                                 n_devices)
+    # rollouts stop early once every individual has fallen (Simulator.cost_fn(early_exit=True));
+    # with each generation's longest rollout / t_f
+    evaluate_fn = shard_evaluate(sim.cost_fn(early_exit=True, with_horizon=True), n_devices)
     timing = {"seconds": [], "compile_s": None, "horizon_fractions": []}
     if int(state.generation) >= cfg.generations:
         return state, hist, timing
@@ -394,7 +401,7 @@ def run_ga(sim, cfg: TrainConfig, params, state, hist: dict, out: Path, n_device
     try:
         while int(state.generation) < cfg.generations:
             t0 = time.perf_counter()
-            state = step(state)
+            state, frac = step(state)
             row = opt.history_row(state)          # host sync: the generation is done
             dt = time.perf_counter() - t0
             for k in HISTORY_KEYS:
@@ -404,9 +411,7 @@ def run_ga(sim, cfg: TrainConfig, params, state, hist: dict, out: Path, n_device
             if writer:
                 save_ga_checkpoint(out, state, hist, cfg, n_devices)
             timing["seconds"].append(dt)
-            jax.effects_barrier()              # the generation's host callbacks have run
-            frac = max(horizon) if horizon else None   # one call per device (sharded)
-            horizon.clear()
+            frac = float(frac)
             timing["horizon_fractions"].append(frac)
             if len(timing["seconds"]) == 1:
                 bar.write(timing_line(dt, timing["compile_s"], start, cfg.generations, frac),
@@ -642,6 +647,7 @@ def main(argv=None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
+        compile_cache.enable(PROG)               # before the first compile (jaxgait.compile_cache)
         from .sharding import maybe_initialize_distributed
         maybe_initialize_distributed()           # multi-host jobs (SLURM / JAX_COORDINATOR_ADDRESS)
         writer = _process_index() == 0

@@ -150,21 +150,20 @@ def test_nan_individual_does_not_contaminate_the_batch(sim, runs):
 
 
 def test_cost_reports_the_share_of_the_horizon_the_batch_ran(sim, runs):
-    """Simulator.cost_fn(report=f) calls f with max fall_time / t_f of the batch (train's time
-    estimate) and leaves the costs as they are: a batch that diverges at its first step ran
-    dt / t_f of the horizon, one with a survivor the whole of it."""
-    seen = []
-    f = jax.jit(sim.cost_fn(early_exit=True, report=lambda x: seen.append(float(x))))
-    c_dead = f(jnp.asarray(np.stack([S_NAN] * 4)))
-    jax.effects_barrier()                     # its callback has run before the next call's
-    c_bad = f(jnp.asarray(runs["bad_s"]))
-    jax.effects_barrier()
-    assert len(seen) == 2
-    assert seen[0] == pytest.approx(sim.statics.dt / sim.t_final, rel=1e-4)
-    assert seen[1] == pytest.approx(1.0, rel=1e-6)
+    """Simulator.cost_fn(with_horizon=True) returns, beside the costs, max fall_time / t_f of the
+    batch (train's time estimate) and leaves the costs as they are: a batch that diverges at its
+    first step ran dt / t_f of the horizon, one with a survivor the whole of it. The program has
+    no host callback, so JAX's persistent cache may keep it (jaxgait.compile_cache)."""
+    f = jax.jit(sim.cost_fn(early_exit=True, with_horizon=True))
+    c_dead, h_dead = f(jnp.asarray(np.stack([S_NAN] * 4)))
+    c_bad, h_bad = f(jnp.asarray(runs["bad_s"]))
+    assert float(h_dead) == pytest.approx(sim.statics.dt / sim.t_final, rel=1e-4)
+    assert float(h_bad) == pytest.approx(1.0, rel=1e-6)
     assert np.all(np.asarray(c_dead) == WORST_COST)
     np.testing.assert_allclose(np.asarray(c_bad), np.asarray(sim.cost(jnp.asarray(runs["bad_s"]))),
                                rtol=1e-6)
+    hlo = f.lower(jnp.asarray(runs["bad_s"])).as_text()
+    assert "callback" not in hlo.lower()
 
 
 # --------------------------------------------------------------------------------------------
