@@ -35,6 +35,9 @@ from pathlib import Path
 #: Compile time (s) below which a program is not written to the cache (JAX's default is 1 s).
 MIN_COMPILE_S = 1.0
 OFF = ("", "0", "off", "none", "false")
+#: One line for the CLIs' --help.
+EPILOG = ("Compiled programs are kept in ~/.cache/jaxgait/xla and reused by later runs "
+          "(JAXGAIT_COMPILE_CACHE=DIR moves the cache, JAXGAIT_COMPILE_CACHE=off turns it off).")
 
 
 def cache_dir(environ=None) -> Path | None:

@@ -59,6 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import ConfigError, TrainConfig
+from .compile_cache import EPILOG as CACHE_EPILOG
 from .io import read_json
 
 PROG = "jaxgait.evaluate"
@@ -373,7 +374,8 @@ def evaluate_result(out_dir, seconds: float | None = None, *, push: dict | None 
 # --------------------------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=f"python -m {PROG}", description=__doc__.splitlines()[0])
+    p = _Parser(prog=f"python -m {PROG}", description=__doc__.splitlines()[0],
+                epilog=CACHE_EPILOG)
     p.add_argument("out_dir", metavar="OUT_DIR", help="a directory written by jaxgait.train")
     p.add_argument("--seconds", type=float, default=None,
                    help="simulated time (s); default: the run's t_final")
