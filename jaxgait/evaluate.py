@@ -58,8 +58,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import compile_cache
 from .config import ConfigError, TrainConfig
-from .compile_cache import EPILOG as CACHE_EPILOG
 from .io import read_json
 
 PROG = "jaxgait.evaluate"
@@ -375,7 +375,7 @@ def evaluate_result(out_dir, seconds: float | None = None, *, push: dict | None 
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=f"python -m {PROG}", description=__doc__.splitlines()[0],
-                epilog=CACHE_EPILOG)
+                epilog=compile_cache.EPILOG)
     p.add_argument("out_dir", metavar="OUT_DIR", help="a directory written by jaxgait.train")
     p.add_argument("--seconds", type=float, default=None,
                    help="simulated time (s); default: the run's t_final")
@@ -433,7 +433,6 @@ def main(argv=None) -> int:
     try:
         args = build_parser().parse_args(argv)
         push, write_dir = _validate(args)
-        from . import compile_cache
         compile_cache.enable(PROG)
         result = read_json(Path(args.out_dir) / "result.json")
     except SystemExit as e:                                  # --help

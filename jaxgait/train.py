@@ -43,7 +43,6 @@ import numpy as np
 
 from . import io as jio
 from . import compile_cache, optimizers, selection
-from .compile_cache import EPILOG as CACHE_EPILOG
 from .config import (PAPER_S, PRESETS, ConfigError, TrainConfig, build_config, load_config_file,
                      stage_config)
 from .evaluate import (DataError, UsageError, _Parser, build_simulator, load_gait_data,
@@ -76,7 +75,7 @@ _FLAG_FIELDS = {"optimizer": "optimizer", "muscles": "muscles", "feedforward": "
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=f"python -m {PROG}", description=__doc__.splitlines()[0],
-                epilog=CACHE_EPILOG)
+                epilog=compile_cache.EPILOG)
     p.add_argument("--preset", choices=sorted(PRESETS), default=None,
                    help="parameter preset (default: 'default' = the reflex controller on muscles alone, CMA-ES on the CPU)")
     p.add_argument("--config", metavar="FILE", default=None, help="TOML or JSON config file")
