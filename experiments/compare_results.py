@@ -76,7 +76,7 @@ def main(argv=None) -> int:
     for run in args.runs:
         res = json.loads((run / "result.json").read_text())
         cfg = TrainConfig.from_dict(res["config"])
-        T = args.seconds or 3.0 * cfg.t_final
+        T = args.seconds or 3.0 * cfg.sim.t_final
         sim = build_simulator(cfg, None, t_final=T)
         genomes = np.stack([np.asarray(res["best_s"], np.float32),
                             np.asarray(cfg.paper_genome(), np.float32)])

@@ -29,7 +29,7 @@ from jaxgait.params import ContactParams  # noqa: E402
 
 
 def one(cfg, genome, seconds: float, cp: ContactParams) -> dict:
-    sim = evaluate.build_simulator(cfg, evaluate.load_gait_data(cfg.data), t_final=seconds,
+    sim = evaluate.build_simulator(cfg, evaluate.load_gait_data(cfg.run.data), t_final=seconds,
                                    contact_params=cp)
     summary = evaluate.recorded_rollout(sim, genome[None])
     m = evaluate.run_metrics(summary, sim, 0)
@@ -51,7 +51,7 @@ def main(argv=None) -> int:
               f"{bad or a.seconds}", file=sys.stderr)
         return 2
     _, genome, cfg = evaluate.read_run("contact_stiffness", a.run)   # exit 2 on a bad run
-    base = cfg.contact_params()         # the constants the run was trained with
+    base = cfg.contact         # the constants the run was trained with
     rows = []
     for k in a.scales:
         cp = dataclasses.replace(base, ky_per_bw=base.ky_per_bw * k, kx_per_bw=base.kx_per_bw * k)

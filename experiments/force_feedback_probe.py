@@ -42,6 +42,7 @@ def step_peaks(time, load_bw, t_min: float = 1.0, on: float = 0.05, window_s: fl
 def main(argv=None) -> int:
     from jaxgait import io as jio
     from jaxgait.control.prestim import ABBREV, muscle_index
+    from jaxgait.controller import ControllerSpec
     from jaxgait.evaluate import build_simulator, read_run, recorded_rollout, run_metrics
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -59,24 +60,24 @@ def main(argv=None) -> int:
         print(f"force_feedback_probe: error: {str(e).splitlines()[0]}", file=sys.stderr)
         return 2
     _, genome, cfg = read_run("force_feedback_probe", a.run)        # exit 2 on a bad run
-    if "force" in cfg.controller_spec().parts:
+    if "force" in cfg.controller.parts:
         print("force_feedback_probe: error: the run already has a force part", file=sys.stderr)
         return 2
-    contact = dict(cfg.contact, **({"normal_law": a.law} if a.law else {}))
+    contact = dataclasses.replace(cfg.contact, **({"normal_law": a.law} if a.law else {}))
     rows = []
     for kf in kfs:
-        c = dict(cfg.controller)
+        c = cfg.controller.to_dict()
         c["parts"] = list(c["parts"]) + ["force"]
         c["options"] = {**dict(c.get("options", {})), "force": {"muscles": [m]}}
         c["values"] = {**dict(c.get("values", {})), f"kf_stance_{m}": kf}
-        sim = build_simulator(dataclasses.replace(cfg, controller=c, contact=contact),
+        sim = build_simulator(dataclasses.replace(cfg, controller=ControllerSpec.from_dict(c), contact=contact),
                               t_final=a.seconds)
         summary = recorded_rollout(sim, genome[None])
         met = run_metrics(summary, sim, 0)
         tr = summary.trajectory
         load = np.asarray(tr["load_peak"])[0] / sim.statics.body_weight
         peaks = step_peaks(np.asarray(tr["time"])[0], load)
-        rows.append({"kf": kf, "muscle": m, "law": contact["normal_law"],
+        rows.append({"kf": kf, "muscle": m, "law": contact.normal_law,
                      "fall_time_s": met.get("fall_time_s"), "mean_speed_mps": met.get("mean_speed_mps"),
                      "stride_time_s": met.get("stride_time_s"),
                      "grf_peak_bw": met.get("grf_vertical_peak_bw"),

@@ -66,8 +66,8 @@ def main(argv=None) -> int:
 
     _, genome, cfg = ev.read_run("gene_sensitivity", a.run)        # exit 2 on a bad run
     names = gene_labels(cfg)
-    lo = np.broadcast_to(np.asarray(cfg.lo, np.float64), genome.shape)
-    hi = np.broadcast_to(np.asarray(cfg.hi, np.float64), genome.shape)
+    lo = np.broadcast_to(np.asarray(cfg.search.lo, np.float64), genome.shape)
+    hi = np.broadcast_to(np.asarray(cfg.search.hi, np.float64), genome.shape)
     unknown = sorted(set(a.genes or ()) - set(names))
     if unknown:
         print(f"gene_sensitivity: unknown gene(s) {unknown}; the run has {names}", file=sys.stderr)
@@ -78,7 +78,7 @@ def main(argv=None) -> int:
         labels = [None] + [("random", k) for k in range(1, a.random)]
     else:
         genomes, labels = variants(np.asarray(genome, np.float64), lo, hi, a.steps, index)
-    sim = ev.build_simulator(cfg, ev.load_gait_data(cfg.data), t_final=a.seconds)
+    sim = ev.build_simulator(cfg, ev.load_gait_data(cfg.run.data), t_final=a.seconds)
     t0 = time.perf_counter()
     summary = ev.recorded_rollout(sim, genomes)
     wall = time.perf_counter() - t0
@@ -138,7 +138,7 @@ def sampled(genome, lo, hi, n: int, sigma: float, seed: int, index=None) -> np.n
 def gene_labels(cfg) -> list[str]:
     """One name per genome element: a gene of size n > 1 gives NAME[0] … NAME[n-1]."""
     out = []
-    for name, n, _, _ in cfg.controller_spec().layout():
+    for name, n, _, _ in cfg.controller.layout():
         out += [name] if n == 1 else [f"{name}[{j}]" for j in range(n)]
     return out
 

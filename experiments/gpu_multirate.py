@@ -111,11 +111,11 @@ def main(argv=None):
     out = {"device": str(jax.devices()[0]), "jax": jax.__version__, "run": args.run, "rows": [], "bare": {}}
     for P, n, book, solver, loops in pairs:
         if P not in out["bare"]:
-            out["bare"][P] = bare_rate(P, cfg.dt)
+            out["bare"][P] = bare_rate(P, cfg.sim.dt)
         row = generation(cfg, genome, P, n, args.t_final, args.repeats, bookkeeping=book, solver=solver,
                          loops=loops)
         row["bare_mjx_steps_per_s"] = out["bare"][P]
-        row["bare_generation_s"] = P * round(args.t_final / cfg.dt) / out["bare"][P]
+        row["bare_generation_s"] = P * round(args.t_final / cfg.sim.dt) / out["bare"][P]
         row["ratio_vs_bare"] = row["steps_per_s"] / out["bare"][P]
         out["rows"].append(row)
         print(json.dumps(row), flush=True)

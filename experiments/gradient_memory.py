@@ -42,7 +42,7 @@ def simulator(run: Path, horizon: float, remat: int):
     """The run's Simulator at ``horizon`` s with ``remat_chunk = remat``, and its best genome
     (built once per combination: the populations of one horizon share it)."""
     _, genome, cfg = ev.read_result(run)
-    sim = ev.build_simulator(cfg, ev.load_gait_data(cfg.data), t_final=horizon,
+    sim = ev.build_simulator(cfg, ev.load_gait_data(cfg.run.data), t_final=horizon,
                              sim_overrides={"remat_chunk": int(remat)})
     return sim, np.asarray(genome, np.float32)
 

@@ -44,9 +44,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out")
     a = ap.parse_args(argv)
     _, s0, cfg = ev.read_run("gradient_probe", a.run)              # exit 2 on a bad run
-    sim = ev.build_simulator(cfg, ev.load_gait_data(cfg.data))
-    lo = np.broadcast_to(np.asarray(cfg.lo, np.float64), s0.shape)
-    hi = np.broadcast_to(np.asarray(cfg.hi, np.float64), s0.shape)
+    sim = ev.build_simulator(cfg, ev.load_gait_data(cfg.run.data))
+    lo = np.broadcast_to(np.asarray(cfg.search.lo, np.float64), s0.shape)
+    hi = np.broadcast_to(np.asarray(cfg.search.hi, np.float64), s0.shape)
     w = hi - lo
     f = sim.cost_fn()
     t0 = time.perf_counter()

@@ -86,6 +86,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None)
     a = p.parse_args(argv)
     from jaxgait import evaluate, io as jio
+    from jaxgait.controller import ControllerSpec
     try:
         cases = [("baseline", {})] + [parse_case(c) for c in (a.case or DEFAULT_CASES)]
         if not a.seconds > a.skip >= 0:
@@ -94,21 +95,22 @@ def main(argv=None) -> int:
         print(f"landing_probe: error: {str(e).splitlines()[0]}", file=sys.stderr)
         return 2
     _, genome, cfg = evaluate.read_run("landing_probe", a.run)     # exit 2 on a bad run
-    spec = cfg.controller_spec()
+    spec = cfg.controller
     if "prestim" in spec.parts:
         print("landing_probe: error: the run already has a prestim part", file=sys.stderr)
         return 2
     muscles = sorted({m for _, c in cases for m, _ in c})
     extra = [(m, ph) for m in muscles for ph in PHASES]
-    ctrl = {**cfg.controller, "parts": list(spec.parts) + ["prestim"],
+    d = spec.to_dict()
+    ctrl = {**d, "parts": list(spec.parts) + ["prestim"],
             "genes": list(spec.genes) + [f"c0_{ph}_{m}" for m, ph in extra],
-            "options": {**(cfg.controller.get("options") or {}), "prestim": {"muscles": muscles}}}
-    cfg2 = dataclasses.replace(cfg, controller=ctrl)
+            "options": {**(d.get("options") or {}), "prestim": {"muscles": muscles}}}
+    cfg2 = dataclasses.replace(cfg, controller=ControllerSpec.from_dict(ctrl))
     sp = cfg2.sim_params()
     dec = int(round(FRAME_MS * 1e-3 / sp.dt))
     dec += (-dec) % sp.substeps
     try:
-        sim = evaluate.build_simulator(cfg2, evaluate.load_gait_data(cfg.data), t_final=a.seconds,
+        sim = evaluate.build_simulator(cfg2, evaluate.load_gait_data(cfg.run.data), t_final=a.seconds,
                                        sim_overrides={"decimation": dec})
     except ValueError as e:
         print(f"landing_probe: error: {str(e).splitlines()[0]}", file=sys.stderr)

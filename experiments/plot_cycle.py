@@ -35,7 +35,7 @@ def main(argv=None):
     from jaxgait.params import MUSCLE_SHORT
 
     _, genome, cfg = read_run("plot_cycle", args.run)          # exit 2 on a bad run
-    sim = build_simulator(cfg, load_gait_data(cfg.data), t_final=args.seconds)
+    sim = build_simulator(cfg, load_gait_data(cfg.run.data), t_final=args.seconds)
     s = sim.evaluate(jnp.asarray(genome, jnp.float32)[None], record=True)
     tr = {k: np.asarray(v[0]) for k, v in s.trajectory.items()}
     t = tr["time"]

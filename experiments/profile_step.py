@@ -705,7 +705,7 @@ def main(argv=None):
     cfg, sim = build(args.preset, args.dt)
     dev = jax.devices()[0]
     meta = {"device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}", "machine": machine_name(),
-            "preset": args.preset, "muscles": cfg.muscles, "controller": list(cfg.controller_spec().parts),
+            "preset": args.preset, "muscles": cfg.muscles, "controller": list(cfg.controller.parts),
             "dt": sim.statics.dt, "steps": args.steps, "window_s": args.window, "warmup": args.warmup,
             "jax": jax.__version__, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
     try:

@@ -102,7 +102,7 @@ def main(argv=None) -> int:
               f"dt x substeps = {sp.dt * sp.substeps * 1e3:g} ms", file=sys.stderr)
         return 2
     try:
-        sim = evaluate.build_simulator(cfg, evaluate.load_gait_data(cfg.data), t_final=a.seconds,
+        sim = evaluate.build_simulator(cfg, evaluate.load_gait_data(cfg.run.data), t_final=a.seconds,
                                        sim_overrides={"decimation": int(round(dec))})
     except ValueError as e:         # e.g. --seconds not a whole number of frames
         print(f"touchdown: error: {str(e).splitlines()[0]}", file=sys.stderr)
@@ -115,7 +115,7 @@ def main(argv=None) -> int:
         return 2
     rows = trajectory_touchdowns(tr, sim.statics, a.skip)
     record = {"run": str(a.run), "seconds": a.seconds, "skip_s": a.skip, "frame_ms": a.frame_ms,
-              "contact": vars(cfg.contact_params()), "fell_at_s": None if alive.all() else
+              "contact": vars(cfg.contact), "fell_at_s": None if alive.all() else
               float(tr["time"][~alive][0]), "summary": summary(rows), "touchdowns": rows,
               "command": "python experiments/touchdown.py " + " ".join(argv if argv is not None else sys.argv[1:])}
     print(json.dumps(record["summary"]))

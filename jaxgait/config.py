@@ -3,25 +3,46 @@
 Precedence (lowest first): the TrainConfig defaults < the preset (``--preset``, else the file's ``preset`` key, else
 ``default``) < the config file (``--config FILE``, TOML or JSON) < explicit command-line flags.
 
-A config file holds any :class:`TrainConfig` field at top level, plus the tables
-``[controller]`` (a :class:`jaxgait.controller.ControllerSpec`: ``parts``, ``clock``,
-``genes``, ``[controller.options.PART]``, ``[controller.values]``, ``[controller.bounds]``),
-``[cost]`` (:class:`jaxgait.params.CostParams`), ``[muscle]`` (scalar overrides of the muscle
-set), ``[contact]`` (:class:`jaxgait.params.ContactParams` fields), ``[sim]``
-(:class:`jaxgait.params.SimParams` fields, ``dt``, ``t_final`` and ``robust_samples`` included)
-and ``[ga]`` (the search: optimizer, population, generations, seed, the GA's and CMA-ES's
-settings, lo/hi; the same keys are accepted at top level, but not both).
+A :class:`TrainConfig` is one frozen object per stage of a run, each set under its own table
+of a config file (and in the same layout in result.json and the checkpoint, :meth:`TrainConfig.to_dict`):
+
+* ``[search]`` (:class:`SearchConfig`): ``optimizer``, ``population``, ``generations``, ``seed``,
+  ``lo`` / ``hi``, ``cma_sigma``, ``init_default``, ``init_paper_s`` and the GA's operator
+  settings (the fields of :class:`jaxgait.ga.GAOperators`: ``elite``, ``tournament``,
+  ``crossover``, ``crossover_rate``, ``sbx_eta``, ``blx_alpha``, ``mutation_sigma``,
+  ``mutation_rate``);
+* ``[sim]`` (:class:`jaxgait.params.SimParams`: ``dt``, ``t_final``, ``robust_samples``, the step's
+  numerical choices, ...);
+* ``[controller]`` (:class:`jaxgait.controller.ControllerSpec`: ``parts``, ``clock``, ``genes``,
+  ``[controller.options.PART]``, ``[controller.values]``, ``[controller.bounds]``);
+* ``[cost]`` (:class:`jaxgait.params.CostParams`), ``[contact]`` (:class:`jaxgait.params.ContactParams`),
+  ``[muscle]`` (scalar overrides of the muscle set);
+* ``[selection]`` (:class:`SelectionConfig`: ``seconds``, ``candidates``), ``[refine]``
+  (:class:`RefineConfig`: ``steps``, ``lr``, ``clip``), ``[run]`` (:class:`RunConfig`: ``out``,
+  ``progress``, ``devices``, ``data``);
+* at top level: ``preset``, ``muscles`` (the set), ``feedforward``, ``stages`` (``[[stages]]``), ``stage``.
+
+The flat layout of older configs still loads (:func:`nest`, :data:`FLAT`): the
+search's and the run's keys at top level by name (``population``, ``out``), ``dt`` / ``t_final`` /
+``robust_samples``, ``select_seconds`` / ``select_candidates``, ``refine_steps`` / ``refine_lr`` /
+``refine_clip``, and ``[ga]`` (the older name of ``[search]``, which also takes ``select_*``). A
+key given twice (at top level and in its table) is an error; so is an unknown key. Every check
+is the stage object's own (SearchConfig.check, SimParams.check, CostParams.check, ...), run by
+:func:`validate`; an error names the key as the config spelled it (``ga.elite``, ``population``).
 A file may name another as its ``base`` (:func:`load_config_file`): the base is loaded first and
 the file's values are laid over it, tables merged key by key.
 There is one default: the :class:`TrainConfig` field defaults are the default run, and a
-preset states only how it differs from them. Unknown keys are an error naming
-the key. ``lo`` and ``hi`` (optional) are a number or a list of ``genome_dim`` numbers; by
+preset states only how it differs from them (a table it names replaces the default's).
+``lo`` and ``hi`` (optional) are a number or a list of ``genome_dim`` numbers; by
 default the bounds are those the controller's genes declare (with ``[controller.bounds]``).
 Example (TOML)::
 
     preset = "quick"
-    population = 64
     muscles = "kimjo"
+    [search]
+    population = 64
+    [sim]
+    t_final = 8.0
     [controller]
     parts = ["feedforward", "trunk"]
     genes = ["s"]
@@ -55,6 +76,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,16 +85,12 @@ from typing import Any
 import numpy as np
 
 from .controller import ControllerSpec, is_legacy, spec_from_legacy
+from .ga import GAOperators, GAParams
 from .params import (FEEDFORWARDS, LEGACY_CONTACT, LEGACY_SIM, MUSCLE_SETS, NORMAL_LAWS,  # noqa: F401
                      PAPER_S, RECORDED_SIM, ContactParams, CostParams, MuscleParams, SimParams, muscle_set)
 
 N_S = 9
 OPTIMIZERS = ("ga", "cmaes")
-
-
-def _recorded_sim() -> dict:
-    """Today's SimParams defaults of the choices every config records (params.RECORDED_SIM)."""
-    return {k: getattr(SimParams, k) for k in RECORDED_SIM}
 
 
 #: The default run's step (TrainConfig.sim), since 2026-12-22: multi-rate stepping (MJX's M and
@@ -85,10 +103,6 @@ def _recorded_sim() -> dict:
 DEFAULT_SIM = {"substeps": 4, "bookkeeping": "body", "solver": "gauss", "decimation": 20}
 #: A preset's ``sim`` table that keeps SimParams' own defaults: MJX at every step of dt, LU.
 PLAIN_SIM: dict = {}
-
-
-def _default_sim() -> dict:
-    return {**_recorded_sim(), **DEFAULT_SIM}
 
 
 class ConfigError(ValueError):
@@ -107,33 +121,24 @@ REFLEX_COST = {"lam_speed": 100.0, "v_min": 1.0, "lam_effort": 1.0, "lam_grf": 1
 #: gains, 20 generations over 10 s and 12 over 20 s, each from the result before it and chosen
 #: by a 30 s rollout (jaxgait.selection). Every search here walks about its horizon and falls
 #: soon after it (docs/results.md §0.26, §0.28); the stages move the horizon out to 20 s.
-DEFAULT_STAGES = ({"t_final": 10.0, "generations": 20, "select_seconds": 30.0},
-                  {"t_final": 20.0, "generations": 12, "select_seconds": 30.0})
+DEFAULT_STAGES = ({"sim": {"t_final": 10.0}, "search": {"generations": 20}, "selection": {"seconds": 30.0}},
+                  {"sim": {"t_final": 20.0}, "search": {"generations": 12}, "selection": {"seconds": 30.0}})
 
 
 @dataclass(frozen=True)
-class TrainConfig:
-    """Everything that defines a training run (recorded in result.json and the checkpoint)."""
+class SearchConfig(GAOperators):
+    """The search (``[search]``; ``[ga]`` is its older name): the optimizer, its population and
+    generations, the seed, the genome's box and the start, plus the GA's operator settings (the
+    fields of :class:`jaxgait.ga.GAOperators`, checked by its own check)."""
 
-    #: A label (the preset the run started from). The field defaults are the default run (what
-    #: ``python -m jaxgait.train`` does with no flags): the preset ``default`` adds nothing.
-    preset: str = "default"
-    # Search (a config file may group these under ``[ga]``)
     optimizer: str = "cmaes"
     population: int = 32
     generations: int = 40
     seed: int = 0
-    #: Bounds of the genome (None: the controller's declared gene bounds).
+    #: Bounds of the genome (None: the controller's declared gene bounds; build_config resolves
+    #: them to tuples of ``genome_dim`` floats).
     lo: tuple | None = None
     hi: tuple | None = None
-    elite: int = 2
-    tournament: int = 3
-    crossover: str = "sbx"
-    crossover_rate: float = 0.9
-    sbx_eta: float = 15.0
-    blx_alpha: float = 0.5
-    mutation_sigma: float = 0.1
-    mutation_rate: float = 0.2
     #: CMA-ES: initial step size in the normalised [0, 1]^D box of the bounds.
     cma_sigma: float = 0.05
     #: Start the search from the controller's default genome (the paper's s for the paper's
@@ -141,81 +146,148 @@ class TrainConfig:
     init_default: bool = True
     #: Put the paper's s into the initial population (kept for old configs).
     init_paper_s: bool = False
-    # Simulation
-    t_final: float = 5.0
-    dt: float = 2.5e-4
-    #: Rollouts per individual in the cost (SimParams.robust_samples): the nominal one plus
-    #: perturbed initial conditions; the worst cost counts. 1 = the paper's single rollout.
-    robust_samples: int = 1
-    #: Further SimParams fields (``[sim]`` table). Always holds the step's numerical choices
-    #: (params.RECORDED_SIM), so that a saved run keeps them whatever the defaults become. The
-    #: default run's are DEFAULT_SIM (multi-rate stepping); a preset's ``sim`` table replaces it.
-    sim: dict = field(default_factory=_default_sim)
-    #: Gait data file (None: the embedded default data).
-    data: str | None = None
-    #: The muscle set ("gh10" physiological, the default; "kimjo" = [KJ] Table 2 as printed).
-    muscles: str = "gh10"
-    #: The paper controller's feed-forward profile (params.FEEDFORWARDS): "frame" ([KJ], the frame
-    #: estimate's a) or "cycle" (the cycle estimate's excitation, not in the paper).
-    feedforward: str = "frame"
-    controller: dict = field(default_factory=lambda: dict(REFLEX_CONTROLLER))
-    cost: dict = field(default_factory=lambda: dict(REFLEX_COST))
-    #: Overrides of :class:`jaxgait.params.MuscleParams` scalars (e.g. ``width``).
-    muscle: dict = field(default_factory=dict)
-    #: :class:`jaxgait.params.ContactParams` fields (``[contact]`` table; by default every field at
-    #: [GC06]'s value, and :func:`build_config` fills in every field it is not given, so a saved
-    #: run keeps them all). Saved runs without the table get params.LEGACY_CONTACT.
-    contact: dict = field(default_factory=lambda: dataclasses.asdict(ContactParams()))
-    # Selection of the result (jaxgait.selection): the select_candidates best of the archive of
-    # each generation's best individual, re-simulated over select_seconds (0: off, the search's
-    # best-ever individual is the result)
-    select_seconds: float = 0.0
-    select_candidates: int = 16
-    #: Later stages of a staged search (a curriculum): each a table of STAGE_FIELDS laid over
-    #: this config, run after it from its result (``--init-from``), in OUT/stage1, OUT/stage2,
-    #: ..., the last one in OUT (``train.run_stages``). A stage's saved config holds the stages
-    #: still to come and its index (``stage``, 0 for the first).
-    stages: tuple = field(default_factory=lambda: tuple(dict(t) for t in DEFAULT_STAGES))
-    stage: int = 0
-    # Refinement
-    refine_steps: int = 0
-    refine_lr: float = 0.05
-    refine_clip: float = 1.0
-    # Run
+
+    def check(self) -> "SearchConfig":
+        """Self, or a ValueError (one line) naming ``search.FIELD``; the GA's settings are checked
+        by GAOperators.check (also for CMA-ES, as always)."""
+        if self.optimizer not in OPTIMIZERS:
+            raise ValueError(f"search.optimizer must be one of {', '.join(OPTIMIZERS)}, got {self.optimizer!r}")
+        if self.generations < 1:
+            raise ValueError(f"search.generations must be >= 1, got {self.generations}")
+        if self.seed < 0:
+            raise ValueError(f"search.seed must be >= 0, got {self.seed}")
+        if not self.cma_sigma > 0:
+            raise ValueError(f"search.cma_sigma must be > 0, got {self.cma_sigma}")
+        GAOperators.check(self, self.population, "search")
+        return self
+
+    def params(self, dim: int):
+        """The static parameters of ``optimizer`` (:mod:`jaxgait.optimizers`) for a genome of
+        ``dim`` genes."""
+        if self.optimizer == "ga":
+            return GAParams(population=self.population, lo=self.lo, hi=self.hi, dim=dim, **self.operators())
+        from . import optimizers
+        return optimizers.get(self.optimizer).make_params(
+            self.population, self.lo, self.hi, dim, sigma0=self.cma_sigma)
+
+
+@dataclass(frozen=True)
+class SelectionConfig:
+    """Selection of the result (``[selection]``, :mod:`jaxgait.selection`): the ``candidates``
+    best of the archive of each generation's best individual, re-simulated over ``seconds``
+    (0: off, the search's best-ever individual is the result)."""
+
+    seconds: float = 0.0
+    candidates: int = 16
+
+    def check(self, sim: SimParams) -> "SelectionConfig":
+        """Self, or a ValueError (one line); a horizon ``sim`` can run over ``seconds``."""
+        if not (math.isfinite(self.seconds) and self.seconds >= 0):
+            raise ValueError(f"selection.seconds must be >= 0 (0: no selection), got {self.seconds}")
+        if self.seconds > 0:
+            try:
+                dataclasses.replace(sim, t_final=self.seconds).check()
+            except ValueError as e:
+                raise ValueError(f"selection.seconds: {e}") from None
+        if not 1 <= self.candidates <= 4096:
+            raise ValueError(f"selection.candidates must be in 1..4096, got {self.candidates}")
+        return self
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Refinement of the search's result by Adam through the differentiable rollout
+    (``[refine]``, :mod:`jaxgait.refine`; 0 steps: off)."""
+
+    steps: int = 0
+    lr: float = 0.05
+    clip: float = 1.0
+
+    def check(self) -> "RefineConfig":
+        if self.steps < 0:
+            raise ValueError(f"refine.steps must be >= 0, got {self.steps}")
+        if not (self.lr > 0 and self.clip > 0):
+            raise ValueError("refine.lr and refine.clip must be > 0")
+        return self
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Where and how the run runs (``[run]``): nothing here changes the search's result."""
+
+    #: Output directory.
     out: str = "runs/latest"
     progress: bool = True
     #: Devices to use (None: all visible).
     devices: int | None = None
+    #: Gait data file (None: the embedded default data).
+    data: str | None = None
+
+    def check(self) -> "RunConfig":
+        if self.devices is not None and self.devices < 1:
+            raise ValueError(f"run.devices must be >= 1, got {self.devices}")
+        if not self.out:
+            raise ValueError("run.out must be a directory path")
+        return self
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run (recorded in result.json and the checkpoint): one
+    object per stage, each under its own table in a config file (see the module docstring)."""
+
+    #: A label (the preset the run started from). The field defaults are the default run (what
+    #: ``python -m jaxgait.train`` does with no flags): the preset ``default`` adds nothing.
+    preset: str = "default"
+    search: SearchConfig = field(default_factory=SearchConfig)
+    #: The rollout (``[sim]``, t_final, dt and robust_samples included). A saved config records
+    #: every field, so that a saved run keeps them whatever the defaults become. The default
+    #: run's step is DEFAULT_SIM (multi-rate stepping); a preset's ``sim`` table replaces it.
+    sim: SimParams = field(default_factory=lambda: SimParams(**DEFAULT_SIM))
+    controller: ControllerSpec = field(default_factory=lambda: ControllerSpec.from_dict(REFLEX_CONTROLLER))
+    cost: CostParams = field(default_factory=lambda: CostParams(**REFLEX_COST))
+    #: Ground contact (``[contact]``; by default every constant at [GC06]'s value). Saved runs
+    #: without the table get params.LEGACY_CONTACT.
+    contact: ContactParams = field(default_factory=ContactParams)
+    #: The muscle set ("gh10" physiological, the default; "kimjo" = [KJ] Table 2 as printed).
+    muscles: str = "gh10"
+    #: Overrides of the set's :class:`jaxgait.params.MuscleParams` scalars (``[muscle]``, e.g.
+    #: ``width``).
+    muscle: dict = field(default_factory=dict)
+    #: The paper controller's feed-forward profile (params.FEEDFORWARDS): "frame" ([KJ], the frame
+    #: estimate's a) or "cycle" (the cycle estimate's excitation, not in the paper).
+    feedforward: str = "frame"
+    selection: SelectionConfig = field(default_factory=SelectionConfig)
+    refine: RefineConfig = field(default_factory=RefineConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+    #: Later stages of a staged search (a curriculum): each a table of STAGE_FIELDS (in the
+    #: table layout, as :func:`nest` writes it) laid over this config, run after it from its
+    #: result (``--init-from``), in OUT/stage1, OUT/stage2, ..., the last one in OUT
+    #: (``train.run_stages``). A stage's saved config holds the stages still to come and its
+    #: index (``stage``, 0 for the first).
+    stages: tuple = field(default_factory=lambda: tuple(nest(t, "DEFAULT_STAGES") for t in DEFAULT_STAGES))
+    stage: int = 0
 
     # ---- derived parameter objects -----------------------------------------------------
-    def cost_params(self) -> CostParams:
-        return CostParams(**self.cost)
-
-    def controller_spec(self) -> ControllerSpec:
-        return ControllerSpec.from_dict(self.controller)
-
     def muscle_params(self) -> MuscleParams:
         return muscle_set(self.muscles, **self.muscle)
 
-    def contact_params(self) -> ContactParams:
-        return ContactParams(**self.contact).check()
-
     @property
     def genome_dim(self) -> int:
-        return self.controller_spec().genome_dim
+        return self.controller.genome_dim
 
     @property
     def genes(self) -> tuple[str, ...]:
-        return tuple(self.controller_spec().genes)
+        return tuple(self.controller.genes)
 
     def default_genome(self) -> tuple[float, ...]:
         """The controller's default genome (fixed values / defaults), clipped into lo/hi."""
-        g = self.controller_spec().default_genome()
-        return tuple(float(x) for x in np.clip(g, self.lo, self.hi))
+        g = self.controller.default_genome()
+        return tuple(float(x) for x in np.clip(g, self.search.lo, self.search.hi))
 
     def paper_genome(self) -> tuple[float, ...] | None:
         """The paper's s with this config's values of the other genes (None without an s)."""
-        spec = self.controller_spec()
+        spec = self.controller
         if "s" not in spec.genes:
             return None
         g = spec.default_genome()
@@ -227,44 +299,44 @@ class TrainConfig:
         return tuple(float(x) for x in g)
 
     def sim_params(self, t_final: float | None = None, **changes) -> SimParams:
-        return SimParams(**{**self.sim, "dt": self.dt, "robust_samples": self.robust_samples,
-                            "t_final": self.t_final if t_final is None else float(t_final), **changes})
-
-    def ga_params(self, population: int | None = None):
-        from .ga import GAParams
-        # every GAParams field but dim is a TrainConfig field of the same name and meaning
-        shared = {f.name: getattr(self, f.name) for f in dataclasses.fields(GAParams)
-                  if f.name not in ("dim", "population")}
-        return GAParams(population=self.population if population is None else population,
-                        dim=self.genome_dim, **shared)
+        """``sim``, with another horizon and other SimParams fields if given."""
+        if t_final is not None:
+            changes["t_final"] = float(t_final)
+        return dataclasses.replace(self.sim, **changes)
 
     def search_params(self):
-        """The static parameters of ``optimizer`` (:mod:`jaxgait.optimizers`)."""
-        if self.optimizer == "ga":
-            return self.ga_params()
-        from . import optimizers
-        return optimizers.get(self.optimizer).make_params(
-            self.population, self.lo, self.hi, self.genome_dim, sigma0=self.cma_sigma)
+        """The static parameters of the search's optimizer (:mod:`jaxgait.optimizers`)."""
+        return self.search.params(self.genome_dim)
 
     def start_genome(self) -> tuple[float, ...] | None:
         """Where the search starts: the default genome (``init_default``), the paper's s
         (``init_paper_s``), or None (GA: uniform population; CMA-ES: the box centre)."""
-        if self.init_default:
+        if self.search.init_default:
             return self.default_genome()
-        if self.init_paper_s:
+        if self.search.init_paper_s:
             return self.paper_genome()
         return None
 
     def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["lo"], d["hi"] = list(self.lo), list(self.hi)
+        """The table layout (what result.json and the checkpoint hold): one table per stage."""
+        d = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, ControllerSpec):
+                v = v.to_dict()
+            elif dataclasses.is_dataclass(v):
+                v = {k: list(x) if isinstance(x, tuple) else x for k, x in dataclasses.asdict(v).items()}
+            elif isinstance(v, dict):
+                v = dict(v)
+            d[f.name] = v
         d["stages"] = [dict(t) for t in self.stages]
         return d
 
     @classmethod
     def from_dict(cls, d: dict, *, source: str = "config") -> "TrainConfig":
         """A validated config from a saved dict (:meth:`to_dict`, as in result.json and the
-        checkpoint). Missing fields take the dataclass defaults, never a preset's values: a
+        checkpoint; also the flat layout of older saved configs).
+        Missing fields take the dataclass defaults, never a preset's values: a
         saved run re-simulates the same whatever the presets are now. A config saved before
         the controller parts is translated (same rollout, muscle set "kimjo"), and one saved
         before the ``contact`` table gets the contact it was trained with (LEGACY_CONTACT), one
@@ -377,24 +449,98 @@ PRESETS["hybrid"] = {**PRESETS["reflex-5s"],
 PRESETS["default"] = {}
 DEFAULT_PRESET = "default"
 
-_FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
-_CTRL_FIELDS = {f.name for f in dataclasses.fields(ControllerSpec)}
-_COST_FIELDS = {f.name for f in dataclasses.fields(CostParams)}
-_SIM_FIELDS = {f.name for f in dataclasses.fields(SimParams)} - {"dt", "t_final", "robust_samples"}
+# --------------------------------------------------------------------------------------------
+# The layout: one table per stage, the flat layout of older configs, what a stage may change
+# --------------------------------------------------------------------------------------------
+
+#: Each table of a config: the TrainConfig field it sets and that field's class (``muscle``:
+#: overrides of the set's MuscleParams scalars, held as a dict).
+TABLES = {"search": SearchConfig, "sim": SimParams, "controller": ControllerSpec, "cost": CostParams,
+          "contact": ContactParams, "muscle": MuscleParams, "selection": SelectionConfig,
+          "refine": RefineConfig, "run": RunConfig}
+#: The MuscleParams scalars a ``[muscle]`` table may override.
 _MUSCLE_FIELDS = {"width", "ref_strain", "c", "K", "N", "r_hip", "r_knee",
                   "r_knee_bi", "r_ta", "r_ankle"}
-_CONTACT_FIELDS = {f.name for f in dataclasses.fields(ContactParams)}
-_TABLES = {"cost": _COST_FIELDS, "controller": _CTRL_FIELDS, "muscle": _MUSCLE_FIELDS, "sim": _SIM_FIELDS,
-           "contact": _CONTACT_FIELDS}
-
-_INT = {"population", "generations", "seed", "elite", "tournament", "refine_steps", "robust_samples",
-        "select_candidates", "stage"}
+_TABLE_KEYS = {t: {f.name for f in dataclasses.fields(c)} for t, c in TABLES.items()} | {"muscle": _MUSCLE_FIELDS}
+#: TrainConfig's fields that are not tables.
+_TOP = {f.name for f in dataclasses.fields(TrainConfig)} - set(TABLES)
+#: The flat layout (every config and saved run before the stage tables, and the
+#: command-line flags; still accepted): a top-level key -> (table, field). The search's and the
+#: run's fields by name, the selection's and the refinement's behind a prefix, and the three
+#: SimParams fields that TrainConfig held itself.
+_FLAT_PREFIX = {"search": "", "selection": "select_", "refine": "refine_", "run": ""}
+FLAT = {p + f.name: (t, f.name) for t, p in _FLAT_PREFIX.items() for f in dataclasses.fields(TABLES[t])}
+FLAT |= {k: ("sim", k) for k in ("dt", "t_final", "robust_samples")}
+#: ``[ga]``, the search's table before ``[search]`` (still accepted): the search's and the
+#: selection's keys of the flat layout.
+_GA_KEYS = {k: v for k, v in FLAT.items() if v[0] in ("search", "selection")}
 #: What a stage of ``stages`` may change: the search and its horizon, not the body or the controller.
-STAGE_FIELDS = ("population", "generations", "seed", "t_final", "robust_samples", "cma_sigma",
-                "select_seconds", "select_candidates")
-_FLOAT = {"crossover_rate", "sbx_eta", "blx_alpha", "mutation_sigma", "mutation_rate", "t_final",
-          "dt", "refine_lr", "refine_clip", "cma_sigma", "select_seconds"}
-_BOOL = {"init_paper_s", "init_default", "progress"}
+STAGE_FIELDS = ("search.population", "search.generations", "search.seed", "search.cma_sigma",
+                "sim.t_final", "sim.robust_samples", "selection.seconds", "selection.candidates")
+_FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
+
+
+def _default_tables() -> dict:
+    """The default run's tables as a config file states them (the TrainConfig defaults)."""
+    return {"sim": dict(DEFAULT_SIM), "controller": dict(REFLEX_CONTROLLER), "cost": dict(REFLEX_COST)}
+
+
+def nest(d: dict, source: str = "config", spelled: dict | None = None) -> dict:
+    """``d`` (a config file, the flags or a saved config, in either layout) in the table layout:
+    every key of the flat layout (:data:`FLAT`) and of ``[ga]`` moved into its table. ``spelled``
+    (if given) gets, for each key set, its path (``search.population``) -> its spelling in ``d``
+    (``population``, ``ga.population``, ...). ConfigError for an unknown key or a key given
+    twice (e.g. at top level and in its table)."""
+    out: dict[str, Any] = {}
+    written: dict[str, str] = {}
+
+    def put(path: tuple, v, as_written: str) -> None:
+        name = ".".join(path)
+        if name in written:
+            raise ConfigError(f"{source}: {name!r} given both {_where(written[name])} and {_where(as_written)}")
+        written[name] = as_written
+        if len(path) == 1:
+            out[name] = v
+        else:
+            out.setdefault(path[0], {})[path[1]] = v
+
+    for k, v in d.items():
+        if k in _TOP or k in FLAT:
+            put(FLAT.get(k, (k,)), v, k)
+        elif k in TABLES or k == "ga":
+            if not isinstance(v, dict):
+                raise ConfigError(f"{source}: {k!r} must be a table of parameters")
+            if k in TABLES:
+                out.setdefault(k, {})
+            for kk, vv in v.items():
+                path = _GA_KEYS.get(kk) if k == "ga" else ((k, kk) if kk in _TABLE_KEYS[k] else None)
+                if path is None:
+                    hint = (" (the controller is configured by parts since 2026-12-16: see "
+                            "docs/controllers.md)") if k == "controller" else ""
+                    raise ConfigError(f"{source}: unknown key {k + '.' + kk!r}{hint}")
+                put(path, vv, f"{k}.{kk}")
+        else:
+            raise ConfigError(f"{source}: unknown key {k!r}")
+    if spelled is not None:
+        spelled.update(written)
+    return out
+
+
+def _where(spelling: str) -> str:
+    return f"in [{spelling.split('.')[0]}]" if "." in spelling else "at top level"
+
+
+def _respell(msg: str, spelled: dict) -> str:
+    """``msg`` with each key path (``search.population``) as the config spelled it."""
+    return re.sub(r"\b[a-z_]+\.[A-Za-z_][A-Za-z_0-9]*\b", lambda m: spelled.get(m.group(0), m.group(0)), msg)
+
+
+def config_value(cfg: "TrainConfig", key: str):
+    """The value of ``key`` in ``cfg``: a path (``search.population``) or a flat key (``population``)."""
+    v = cfg
+    for name in FLAT.get(key) or key.split("."):
+        v = getattr(v, name)
+    return v
 
 
 # --------------------------------------------------------------------------------------------
@@ -429,10 +575,10 @@ def _load_with_bases(p: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
         parent = _load_with_bases(bp, seen)
     except ConfigError as e:
         raise ConfigError(f"config file {p}: base {base!r}: {e}") from None
-    # [ga] and [sim]'s top-level fields lifted in each file first, so that a file's
-    # ``[sim] t_final`` replaces its base's top-level ``t_final`` (and the other way round)
+    # each file in the table layout first, so that a file's ``[sim] t_final`` replaces its
+    # base's top-level ``t_final`` (and the other way round)
     src = f"config file {p}"
-    return merge_tables(_lift(parent, f"{src}: base {base!r}"), _lift(d, src))
+    return merge_tables(nest(parent, f"{src}: base {base!r}"), nest(d, src))
 
 
 def merge_tables(below: dict, above: dict) -> dict:
@@ -471,104 +617,80 @@ def build_config(*, preset: str | None = None, file_values: dict | None = None,
     """Preset < file values < overrides (explicit flags), checked and validated.
 
     ``layer_preset=False`` (a saved config) skips the preset's values and keeps its name as a
-    label only."""
-    file_values = _lift(file_values or {}, source)
-    overrides = _lift(overrides or {}, "flags")
+    label only: nothing is layered under it, and a table it lacks takes the TrainConfig default."""
+    spelled: dict[str, str] = {}
+    file_values = nest(file_values or {}, source, spelled)
+    overrides = nest(overrides or {}, "flags", spelled)
     name = preset if preset is not None else file_values.get("preset", DEFAULT_PRESET)
     if not isinstance(name, str) or (layer_preset and name not in PRESETS):
         raise ConfigError(f"unknown preset {name!r} (choose from {', '.join(sorted(PRESETS))})")
-    # The base layer is the TrainConfig defaults (the default run); a preset's tables replace
-    # the base's, the file's and the flags' tables are merged key by key into what is below.
-    # A saved config (layer_preset=False) is complete: nothing is layered under it.
-    values: dict[str, Any] = {"preset": name}
+    # The base layer is the TrainConfig defaults (the default run); a table the preset states
+    # replaces the base's, the file's and the flags' tables are merged key by key into what is below.
+    values: dict[str, Any] = {}
     if layer_preset:
-        values.update({k: dict(_FIELDS[k].default_factory()) for k in _TABLES})
-        values.update(PRESETS[name])
-    for src, d in ((source, file_values), ("flags", overrides)):
-        _check_keys(d, src)
-        for k, v in d.items():
-            if k in _TABLES:
-                values[k] = {**values.get(k, {}), **v}
-            else:
-                values[k] = v
+        values.update(_default_tables())
+        raw = PRESETS[name]
+        values.update({"search" if k == "ga" else k: {} for k, v in raw.items() if isinstance(v, dict)})
+        _lay(values, nest(raw, f"preset {name!r}"))
+    for layer in (file_values, overrides):
+        _lay(values, layer)
     values["preset"] = name
-    values = _coerce(values)
     try:
-        spec = ControllerSpec.from_dict(values.get("controller", {}))
+        cfg = _make(_coerce(values))
+    except ConfigError as e:
+        raise ConfigError(_respell(str(e), spelled)) from None
+    return validate(cfg, spelled)
+
+
+def _lay(values: dict, layer: dict) -> None:
+    """``layer`` laid over ``values``: tables merged key by key, other values replaced."""
+    for k, v in layer.items():
+        values[k] = {**values.get(k, {}), **v} if k in TABLES else v
+
+
+def _make(values: dict) -> TrainConfig:
+    """The TrainConfig of coerced values in the table layout (a table absent: the default);
+    the bounds resolved against the controller's genes."""
+    kw = {k: v for k, v in values.items() if k not in TABLES}
+    try:
+        spec = ControllerSpec.from_dict(values["controller"]) if "controller" in values \
+            else _FIELDS["controller"].default_factory()
     except ValueError as e:
         raise ConfigError(f"controller: {e}") from None
-    values["controller"] = spec.to_dict()
-    # every contact constant, so that a saved run keeps them whatever the defaults become
-    values["contact"] = dataclasses.asdict(ContactParams(**values.get("contact", {})))
-    # and the step's numerical choices (solver, loops), for the same reason
-    values["sim"] = {**_recorded_sim(), **values.get("sim", {})}
-    n = spec.genome_dim
+    kw["controller"] = spec
+    for t in ("sim", "cost", "contact", "selection", "refine", "run"):
+        if t in values:
+            kw[t] = TABLES[t](**values[t])
+    if "muscle" in values:
+        kw["muscle"] = dict(values["muscle"])
+    search = dict(values.get("search", {}))
     slo, shi = spec.bounds_arrays()
     for k, default in (("lo", slo), ("hi", shi)):
-        v = values.get(k)
-        values[k] = tuple(float(x) for x in default) if v is None else _bounds(k, v, n, spec.genes)
-    cfg = TrainConfig(**values)
-    validate(cfg)
-    return cfg
-
-
-#: Fields a config file may also give in the ``[ga]`` table (the search) and those of
-#: :class:`jaxgait.params.SimParams` that TrainConfig holds at top level (also under ``[sim]``).
-GA_TABLE_FIELDS = ("optimizer", "population", "generations", "seed", "elite", "tournament",
-                   "crossover", "crossover_rate", "sbx_eta", "blx_alpha", "mutation_sigma",
-                   "mutation_rate", "cma_sigma", "init_default", "init_paper_s", "lo", "hi",
-                   "select_seconds", "select_candidates")
-SIM_TOP_FIELDS = ("dt", "t_final", "robust_samples")
-
-
-def _lift(d: dict, source: str) -> dict:
-    """The ``[ga]`` table's keys, and ``[sim]``'s dt / t_final / robust_samples, moved to the top
-    level where TrainConfig holds them; a key given in both places is an error."""
-    d = dict(d)
-    moved = []
-    ga = d.pop("ga", None)
-    if ga is not None:
-        if not isinstance(ga, dict):
-            raise ConfigError(f"{source}: 'ga' must be a table of parameters")
-        for k in ga:
-            if k not in GA_TABLE_FIELDS:
-                raise ConfigError(f"{source}: unknown key {'ga.' + k!r}")
-        moved += [("ga", k, v) for k, v in ga.items()]
-    if isinstance(d.get("sim"), dict):
-        sim = dict(d["sim"])
-        moved += [("sim", k, sim.pop(k)) for k in SIM_TOP_FIELDS if k in sim]
-        d["sim"] = sim
-    for table, k, v in moved:
-        if k in d:
-            raise ConfigError(f"{source}: {k!r} given both at top level and in [{table}]")
-        d[k] = v
-    return d
-
-
-def _check_keys(d: dict, source: str) -> None:
-    for k, v in d.items():
-        if k not in _FIELDS:
-            raise ConfigError(f"{source}: unknown key {k!r}")
-        if k in _TABLES:
-            if not isinstance(v, dict):
-                raise ConfigError(f"{source}: {k!r} must be a table of parameters")
-            for kk in v:
-                if kk not in _TABLES[k]:
-                    hint = (" (the controller is configured by parts since 2026-12-16: see "
-                            "docs/controllers.md)") if k == "controller" else ""
-                    raise ConfigError(f"{source}: unknown key {k + '.' + kk!r}{hint}")
+        v = search.get(k)
+        search[k] = tuple(float(x) for x in default) if v is None else \
+            _bounds(f"search.{k}", v, spec.genome_dim, spec.genes)
+    kw["search"] = SearchConfig(**search)
+    return TrainConfig(**kw)
 
 
 def _stages(v) -> tuple:
-    """``stages``: a list of tables of STAGE_FIELDS (``[[stages]]`` in TOML), each coerced."""
+    """``stages``: a list of tables of STAGE_FIELDS (``[[stages]]`` in TOML, either layout),
+    each in the table layout, coerced."""
     if not isinstance(v, (list, tuple)) or not all(isinstance(t, dict) for t in v):
         raise ConfigError("stages must be a list of tables ([[stages]] in TOML)")
+    out = []
     for i, t in enumerate(v):
-        bad = sorted(set(t) - set(STAGE_FIELDS))
+        spelled: dict[str, str] = {}
+        nested = nest(t, f"stages[{i}]", spelled)
+        bad = [w for path, w in spelled.items() if path not in STAGE_FIELDS]
         if bad:
             raise ConfigError(f"stages[{i}]: {bad[0]!r} cannot change between stages "
                               f"(allowed: {', '.join(STAGE_FIELDS)})")
-    return tuple(_coerce(dict(t)) for t in v)
+        try:
+            out.append(_coerce(nested))
+        except ConfigError as e:
+            raise ConfigError(f"stages[{i}]: {_respell(str(e), spelled)}") from None
+    return tuple(out)
 
 
 def stage_config(cfg: "TrainConfig") -> "TrainConfig":
@@ -576,92 +698,72 @@ def stage_config(cfg: "TrainConfig") -> "TrainConfig":
     it still to come (ConfigError if cfg has none, or the stage's values are invalid)."""
     if not cfg.stages:
         raise ConfigError("no stage follows this one")
-    d = {**cfg.to_dict(), **cfg.stages[0], "stages": list(cfg.stages[1:]), "stage": cfg.stage + 1}
+    nxt = {**cfg.stages[0], "stages": list(cfg.stages[1:]), "stage": cfg.stage + 1}
     try:
-        return build_config(preset=cfg.preset, overrides=d, layer_preset=False,
-                            source=f"stages[{cfg.stage}]")
+        return build_config(preset=cfg.preset, file_values=cfg.to_dict(), overrides=nxt,
+                            layer_preset=False, source=f"stages[{cfg.stage}]")
     except ConfigError as e:
         raise ConfigError(f"stages[{cfg.stage}]: {e}") from None
 
 
 def _coerce(values: dict) -> dict:
-    out = dict(values)
+    """``values`` (table layout) with the types of their fields; ConfigError naming the key."""
+    out = {}
     for k, v in values.items():
-        if k in _INT:
-            if isinstance(v, bool) or not (isinstance(v, int) or (isinstance(v, float) and v.is_integer())):
-                raise ConfigError(f"{k} must be an integer, got {v!r}")
-            out[k] = int(v)
-        elif k in _FLOAT:
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ConfigError(f"{k} must be a number, got {v!r}")
-            out[k] = float(v)
-        elif k in _BOOL:
-            if not isinstance(v, bool):
-                raise ConfigError(f"{k} must be true or false, got {v!r}")
-        elif k in ("lo", "hi"):
-            pass                                   # checked against the genome in build_config
-        elif k in ("optimizer", "muscles", "feedforward"):
-            choices = {"optimizer": OPTIMIZERS, "muscles": MUSCLE_SETS, "feedforward": FEEDFORWARDS}[k]
-            if v not in choices:
-                raise ConfigError(f"unknown {k} {v!r} (choose from {', '.join(choices)})")
-        elif k == "sim":
-            out[k] = {kk: _sim_value(kk, vv) for kk, vv in v.items()}
-        elif k == "devices" and v is not None:
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise ConfigError(f"devices must be an integer, got {v!r}")
-        elif k in ("data", "out") and v is not None:
-            if not isinstance(v, (str, Path)):
-                raise ConfigError(f"{k} must be a path string, got {v!r}")
-            out[k] = str(v)
-        elif k == "crossover" and not isinstance(v, str):
-            raise ConfigError(f"crossover must be 'sbx' or 'blx', got {v!r}")
-        elif k == "cost":
-            out[k] = {kk: _number(f"cost.{kk}", vv) for kk, vv in v.items()}
+        if k in TABLES:
+            out[k] = {kk: _table_value(k, kk, vv) for kk, vv in v.items()}
         elif k == "stages":
             out[k] = _stages(v)
-        elif k == "muscle":
-            out[k] = {kk: _number(f"{k}.{kk}", vv) for kk, vv in v.items()}
-        elif k == "contact":
-            out[k] = {kk: (_choice("contact.normal_law", vv, NORMAL_LAWS) if kk == "normal_law"
-                           else _number(f"{k}.{kk}", vv)) for kk, vv in v.items()}
+        elif k in ("muscles", "feedforward", "preset"):
+            out[k] = v                             # checked by validate (preset: by build_config)
+        else:
+            out[k] = _typed(k, _FIELDS[k].default, v)
     return out
 
 
-def _choice(name: str, v, choices) -> str:
-    if not isinstance(v, str) or v not in choices:
-        raise ConfigError(f"{name} must be one of {', '.join(choices)}, got {v!r}")
-    return v
+def _table_value(table: str, key: str, v):
+    name = f"{table}.{key}"
+    if table == "controller" or name in ("search.lo", "search.hi"):
+        return v                                   # checked by ControllerSpec / against the genome
+    if table == "muscle":
+        return _number(name, v)
+    if name in ("run.out", "run.data"):
+        if v is not None and not isinstance(v, (str, Path)):
+            raise ConfigError(f"{name} must be a path string, got {v!r}")
+        return None if v is None else str(v)
+    if name == "run.devices":
+        return None if v is None else _typed(name, 0, v)
+    return _typed(name, TABLES[table].__dataclass_fields__[key].default, v)
 
 
-def _sim_value(k: str, v):
-    default = SimParams.__dataclass_fields__[k].default
-    name = f"sim.{k}"
+def _typed(name: str, default, v):
+    """``v`` with the type of the field's ``default``: a bool, an integer (also a whole float),
+    a number (as float) or a string."""
     if isinstance(default, bool):
         if not isinstance(v, bool):
             raise ConfigError(f"{name} must be true or false, got {v!r}")
         return v
-    if isinstance(default, str):
-        if not isinstance(v, str):
-            raise ConfigError(f"{name} must be a string, got {v!r}")
-        return v
     if isinstance(default, int):
-        if isinstance(v, bool) or not isinstance(v, int):
+        if isinstance(v, bool) or not (isinstance(v, int) or (isinstance(v, float) and v.is_integer())):
             raise ConfigError(f"{name} must be an integer, got {v!r}")
-        return v
-    return _number(name, v)
+        return int(v)
+    if isinstance(default, float):
+        return _number(name, v)
+    if isinstance(default, str) and not isinstance(v, str):
+        raise ConfigError(f"{name} must be a string, got {v!r}")
+    return v
+
+
+def _choice(name: str, v, choices) -> str:
+    if not isinstance(v, str) or v not in choices:
+        raise ConfigError(f"unknown {name} {v!r} (choose from {', '.join(choices)})")
+    return v
 
 
 def _number(name: str, v) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ConfigError(f"{name} must be a number, got {v!r}")
     return float(v)
-
-
-def _int_list(name: str, v) -> tuple[int, ...]:
-    if not isinstance(v, (list, tuple)) or any(isinstance(x, bool) or not isinstance(x, int) or
-                                               not 0 <= x < N_S for x in v):
-        raise ConfigError(f"{name} must be a list of muscle indices 0..{N_S - 1}, got {v!r}")
-    return tuple(v)
 
 
 def _bounds(name: str, v, n: int, genes=()) -> tuple[float, ...]:
@@ -677,74 +779,59 @@ def _bounds(name: str, v, n: int, genes=()) -> tuple[float, ...]:
     return tuple(float(x) for x in v)
 
 
-def validate(cfg: TrainConfig) -> TrainConfig:
-    """Raise ConfigError (one line) for the first invalid value."""
-    if cfg.generations < 1:
-        raise ConfigError(f"generations must be >= 1, got {cfg.generations}")
-    try:                                          # SimParams.check: t_final, dt, substeps, ...
-        cfg.sim_params().check()
+def validate(cfg: TrainConfig, spelled: dict | None = None) -> TrainConfig:
+    """Raise ConfigError (one line) for the first invalid value: each stage's own check (the
+    search's, SimParams.check, CostParams.check, ...), then what ties the stages together, then
+    each later stage. The message names the key as the config spelled it (``spelled``: path ->
+    spelling, from :func:`nest`; else the path)."""
+    try:
+        _check(cfg)
     except (TypeError, ValueError) as e:
-        raise ConfigError(str(e)) from None
-    if not 1 <= cfg.robust_samples <= 64:
-        raise ConfigError(f"robust_samples must be in 1..64, got {cfg.robust_samples}")
-    if cfg.seed < 0:
-        raise ConfigError(f"seed must be >= 0, got {cfg.seed}")
-    spec = cfg.controller_spec()
-    if cfg.feedforward != "frame" and "feedforward" not in spec.parts:
-        raise ConfigError(f"feedforward = {cfg.feedforward!r} needs a controller with the "
-                          f"'feedforward' part (this one has {list(spec.parts)})")
-    if spec.genome_dim < 1:
-        raise ConfigError("controller.genes must name at least one parameter to optimise")
-    for name in ("lo", "hi"):
-        if len(getattr(cfg, name)) != cfg.genome_dim:
-            raise ConfigError(f"{name} must have {cfg.genome_dim} entries (the genes "
-                              f"{list(spec.genes)}), got {len(getattr(cfg, name))}")
-        if not all(math.isfinite(x) for x in getattr(cfg, name)):
-            raise ConfigError(f"{name} must be finite")
-    labels = spec.gene_names()
-    for i, (a, b) in enumerate(zip(cfg.lo, cfg.hi)):
-        if not a < b:
-            raise ConfigError(f"inverted bounds: lo[{i}] = {a} >= hi[{i}] = {b} ({labels[i]})")
-    if "s" in spec.genes:
-        i0 = sum(n for g, n, _, _ in spec.layout()[:list(spec.genes).index("s")])
-        if min(cfg.lo[i0:i0 + N_S]) < 0:
-            raise ConfigError(f"lo of s must be >= 0 (s scales activations), got {min(cfg.lo[i0:i0 + N_S])}")
-    if not cfg.cma_sigma > 0:
-        raise ConfigError(f"cma_sigma must be > 0, got {cfg.cma_sigma}")
-    try:                      # population and the GA's settings: checked where they live (ga.GAParams)
-        cfg.ga_params()
-    except (TypeError, ValueError) as e:
-        raise ConfigError(str(e).replace("GAParams.", "ga.")) from None
-    if not (math.isfinite(cfg.select_seconds) and cfg.select_seconds >= 0):
-        raise ConfigError(f"select_seconds must be >= 0 (0: no selection), got {cfg.select_seconds}")
-    if cfg.select_seconds > 0:                    # a horizon the simulator can run, checked now
-        try:
-            cfg.sim_params(cfg.select_seconds).check()
-        except (TypeError, ValueError) as e:
-            raise ConfigError(f"select_seconds: {e}") from None
-    if not 1 <= cfg.select_candidates <= 4096:
-        raise ConfigError(f"select_candidates must be in 1..4096, got {cfg.select_candidates}")
-    if cfg.stage < 0:
-        raise ConfigError(f"stage must be >= 0, got {cfg.stage}")
+        raise ConfigError(_respell(str(e), spelled or {})) from None
     if cfg.stages:
         stage_config(cfg)                         # each later stage valid (recursively)
-    if cfg.refine_steps < 0:
-        raise ConfigError(f"refine_steps must be >= 0, got {cfg.refine_steps}")
-    if not (cfg.refine_lr > 0 and cfg.refine_clip > 0):
-        raise ConfigError("refine_lr and refine_clip must be > 0")
-    if cfg.devices is not None and cfg.devices < 1:
-        raise ConfigError(f"devices must be >= 1, got {cfg.devices}")
-    if not cfg.out:
-        raise ConfigError("out must be a directory path")
+    return cfg
+
+
+def _check(cfg: TrainConfig) -> None:
+    cfg.search.check()
+    cfg.sim.check()                               # t_final, dt, robust_samples, substeps, ...
+    cfg.selection.check(cfg.sim)
+    cfg.refine.check()
+    cfg.run.check()
+    cfg.cost.check()                              # weights, α, bands
+    cfg.contact.check()
+    _choice("muscles", cfg.muscles, MUSCLE_SETS)
+    _choice("feedforward", cfg.feedforward, FEEDFORWARDS)
     try:
         cfg.muscle_params()
-        cfg.contact_params()
     except (TypeError, ValueError) as e:
-        raise ConfigError(f"bad cost/muscle/contact parameters: {e}") from None
-    try:                                          # CostParams.check: weights, α, bands
-        cfg.cost_params().check()
-    except TypeError as e:
-        raise ConfigError(f"bad cost/muscle/contact parameters: {e}") from None
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
-    return cfg
+        raise ValueError(f"bad muscle parameters: {e}") from None
+    if cfg.stage < 0:
+        raise ValueError(f"stage must be >= 0, got {cfg.stage}")
+    _check_genome(cfg)
+
+
+def _check_genome(cfg: TrainConfig) -> None:
+    """What ties the controller to the search and the feed-forward: its genes and their bounds."""
+    spec, search = cfg.controller, cfg.search
+    if cfg.feedforward != "frame" and "feedforward" not in spec.parts:
+        raise ValueError(f"feedforward = {cfg.feedforward!r} needs a controller with the "
+                         f"'feedforward' part (this one has {list(spec.parts)})")
+    if spec.genome_dim < 1:
+        raise ValueError("controller.genes must name at least one parameter to optimise")
+    for name in ("lo", "hi"):
+        v = getattr(search, name)
+        if len(v) != spec.genome_dim:
+            raise ValueError(f"search.{name} must have {spec.genome_dim} entries (the genes "
+                             f"{list(spec.genes)}), got {len(v)}")
+        if not all(math.isfinite(x) for x in v):
+            raise ValueError(f"search.{name} must be finite")
+    labels = spec.gene_names()
+    for i, (a, b) in enumerate(zip(search.lo, search.hi)):
+        if not a < b:
+            raise ValueError(f"inverted bounds: lo[{i}] = {a} >= hi[{i}] = {b} ({labels[i]})")
+    if "s" in spec.genes:
+        i0 = sum(n for g, n, _, _ in spec.layout()[:list(spec.genes).index("s")])
+        if min(search.lo[i0:i0 + N_S]) < 0:
+            raise ValueError(f"lo of s must be >= 0 (s scales activations), got {min(search.lo[i0:i0 + N_S])}")

@@ -123,9 +123,9 @@ def build_simulator(cfg: TrainConfig, gait=None, *, t_final: float | None = None
     """
     from .simulation import Simulator
     sp = cfg.sim_params(t_final, **(sim_overrides or {}))
-    return Simulator(gait, sim_params=sp, controller=cfg.controller_spec(),
-                     cost_params=cfg.cost_params(), muscle_params=cfg.muscle_params(),
-                     contact_params=cfg.contact_params() if contact_params is None else contact_params,
+    return Simulator(gait, sim_params=sp, controller=cfg.controller,
+                     cost_params=cfg.cost, muscle_params=cfg.muscle_params(),
+                     contact_params=cfg.contact if contact_params is None else contact_params,
                      feedforward=cfg.feedforward)
 
 
@@ -350,8 +350,8 @@ def evaluate_result(out_dir, seconds: float | None = None, *, push: dict | None 
     import jax.numpy as jnp
 
     _, s, cfg = read_result(out_dir)
-    t = cfg.t_final if seconds is None else float(seconds)
-    sim = build_simulator(cfg, load_gait_data(cfg.data), t_final=t, sim_overrides=push)
+    t = cfg.sim.t_final if seconds is None else float(seconds)
+    sim = build_simulator(cfg, load_gait_data(cfg.run.data), t_final=t, sim_overrides=push)
     summary = recorded_rollout(sim, s[None], speed_factor=speed_factor, dpitch=dpitch)
     if sim.sim_params.robust_samples <= 1 and speed_factor == 1.0 and dpitch == 0.0:
         robust = None                                 # one sample: the robust cost is this rollout's
@@ -407,7 +407,7 @@ def _validate(args) -> tuple[dict | None, Path]:
         raise UsageError(f"--replicas must be in 0..4096, got {args.replicas}")
     push = parse_push(args.push) if args.push is not None else None
     _, _, cfg = read_result(args.out_dir)                # ValueError (one line)
-    t = cfg.t_final if args.seconds is None else args.seconds
+    t = cfg.sim.t_final if args.seconds is None else args.seconds
     try:
         cfg.sim_params(t).check()
     except ValueError as e:

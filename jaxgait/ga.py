@@ -47,17 +47,11 @@ WORST = float("inf")
 
 
 @dataclass(frozen=True)
-class GAParams:
-    """Static GA configuration (hashable: it is a static argument of the jitted functions).
+class GAOperators:
+    """The GA's operator settings: every field of :class:`GAParams` but the population and the
+    genome's box (``lo``, ``hi``, ``dim``). ``elite`` is a count of individuals. The training
+    config's search (:class:`jaxgait.config.SearchConfig`) holds these, checked by :meth:`check`."""
 
-    ``lo`` and ``hi`` may be given as scalars or sequences; they are stored as tuples of ``dim``
-    floats. ``elite`` is a count of individuals.
-    """
-
-    population: int
-    lo: tuple = (0.5,) * 9
-    hi: tuple = (8.0,) * 9
-    dim: int = 9
     elite: int = 2
     tournament: int = 3
     crossover: str = "sbx"          # "sbx" or "blx"
@@ -66,6 +60,44 @@ class GAParams:
     blx_alpha: float = 0.5
     mutation_sigma: float = 0.1     # fraction of (hi - lo)
     mutation_rate: float = 0.2      # per gene
+
+    def check(self, population: int, prefix: str = "GAParams") -> None:
+        """ValueError (one line, naming ``prefix.FIELD``) for the first setting out of range for
+        a population of ``population`` (which must be >= 2)."""
+        if int(population) < 2:
+            raise ValueError(f"{prefix}.population must be >= 2, got {population}")
+        if not 0 <= int(self.elite) < int(population):
+            raise ValueError(f"{prefix}.elite must be in [0, population), got {self.elite}")
+        if int(self.tournament) < 1:
+            raise ValueError(f"{prefix}.tournament must be >= 1, got {self.tournament}")
+        if self.crossover not in ("sbx", "blx"):
+            raise ValueError(f"{prefix}.crossover must be 'sbx' or 'blx', got {self.crossover!r}")
+        for name in ("crossover_rate", "mutation_rate"):
+            if not 0.0 <= float(getattr(self, name)) <= 1.0:
+                raise ValueError(f"{prefix}.{name} must be in [0, 1], got {getattr(self, name)}")
+        for name in ("mutation_sigma", "sbx_eta", "blx_alpha"):
+            v = float(getattr(self, name))
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{prefix}.{name} must be finite and >= 0, got {v}")
+
+    def operators(self) -> dict:
+        """The :class:`GAOperators` fields of self (also of a subclass) by name."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(GAOperators)}
+
+
+@dataclass(frozen=True, kw_only=True)
+class GAParams(GAOperators):
+    """Static GA configuration (hashable: it is a static argument of the jitted functions): the
+    operator settings (:class:`GAOperators`) plus the population and the genome's box.
+
+    ``lo`` and ``hi`` may be given as scalars or sequences; they are stored as tuples of ``dim``
+    floats.
+    """
+
+    population: int
+    lo: tuple = (0.5,) * 9
+    hi: tuple = (8.0,) * 9
+    dim: int = 9
 
     def __post_init__(self):
         def _vec(v, name):
@@ -82,21 +114,7 @@ class GAParams:
         bad = [i for i, (a, b) in enumerate(zip(self.lo, self.hi)) if not a < b]
         if bad:
             raise ValueError(f"GAParams bounds inverted or empty (lo >= hi) at index {bad[0]}")
-        if int(self.population) < 2:
-            raise ValueError(f"GAParams.population must be >= 2, got {self.population}")
-        if not 0 <= int(self.elite) < int(self.population):
-            raise ValueError(f"GAParams.elite must be in [0, population), got {self.elite}")
-        if int(self.tournament) < 1:
-            raise ValueError(f"GAParams.tournament must be >= 1, got {self.tournament}")
-        if self.crossover not in ("sbx", "blx"):
-            raise ValueError(f"GAParams.crossover must be 'sbx' or 'blx', got {self.crossover!r}")
-        for name in ("crossover_rate", "mutation_rate"):
-            if not 0.0 <= float(getattr(self, name)) <= 1.0:
-                raise ValueError(f"GAParams.{name} must be in [0, 1], got {getattr(self, name)}")
-        for name in ("mutation_sigma", "sbx_eta", "blx_alpha"):
-            v = float(getattr(self, name))
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"GAParams.{name} must be finite and >= 0, got {v}")
+        self.check(self.population)
 
     @property
     def lo_array(self) -> jnp.ndarray:

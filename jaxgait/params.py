@@ -721,7 +721,7 @@ class SimParams:
         robust_reduce, robust_design), a robust push without a valid window, or a ``substeps``
         that is not an integer >= 1 or, when > 1, is not with the implicit integrator or does not
         divide t_final / dt, ``decimation``, ``chunk`` and ``remat_chunk`` (an integer >= 0).
-        Also: t_final > 0, 0 < dt <= DT_MAX, dt <= t_final. Called by the config's validation,
+        Also: t_final > 0, 0 < dt <= DT_MAX, dt <= t_final, 1 <= robust_samples <= 64. Called by the config's validation,
         ``evaluate`` and the Simulator (the one place these are checked)."""
         if not (math.isfinite(self.t_final) and self.t_final > 0):
             raise ValueError(f"t_final must be > 0 s, got {self.t_final}")
@@ -734,6 +734,8 @@ class SimParams:
                               ("solver", ("lu", "gauss")), ("unroll", ("none", "ce", "all"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"sim.{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
+        if not 1 <= self.robust_samples <= 64:
+            raise ValueError(f"sim.robust_samples must be in 1..64, got {self.robust_samples}")
         if self.robust_push and not (self.robust_push_t0 >= 0 and self.robust_push_duration > 0):
             raise ValueError("sim.robust_push_t0 must be >= 0 s and sim.robust_push_duration > 0 s")
         u = self.unroll_body

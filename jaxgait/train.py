@@ -43,8 +43,8 @@ import numpy as np
 
 from . import io as jio
 from . import compile_cache, optimizers, selection
-from .config import (PAPER_S, PRESETS, ConfigError, TrainConfig, build_config, load_config_file,
-                     stage_config)
+from .config import (PAPER_S, PRESETS, ConfigError, RunConfig, TrainConfig, build_config, config_value,
+                     load_config_file, stage_config)
 from .evaluate import (DataError, UsageError, _Parser, build_simulator, load_gait_data,
                        read_result, recorded_rollout, run_metrics, write_model_xml,
                        write_opensim)
@@ -57,12 +57,13 @@ RESULT = "result.json"
 OUTPUTS = (CHECKPOINT, RESULT, "metrics.json", "cost_history.csv", "fig3_cost.png",
            "fig4_activations.png", "fig5_stick.png", "trajectory.sto", "grf.mot", "model.xml",
            "gait.gif")
-#: Config keys a --resume may change (they do not affect the GA trajectory already computed).
+#: Config keys (flat layout, config.FLAT) a --resume may change (they do not affect the GA
+#: trajectory already computed).
 RESUME_MUTABLE = ("generations", "refine_steps", "progress", "devices", "out", "select_seconds",
                   "select_candidates")
 HISTORY_KEYS = ("best", "mean", "best_ever")
 
-#: Command-line flag -> TrainConfig field.
+#: Command-line flag -> config key (the flat layout: config.FLAT gives its table).
 _FLAG_FIELDS = {"optimizer": "optimizer", "muscles": "muscles", "feedforward": "feedforward", "population": "population", "generations": "generations", "seed": "seed",
                 "t_final": "t_final", "data": "data", "out": "out",
                 "refine_steps": "refine_steps", "devices": "devices",
@@ -140,7 +141,7 @@ def stage_dir(root: Path, cfg: TrainConfig) -> Path:
 
 def stage_root(cfg: TrainConfig) -> Path:
     """ROOT of a stage's saved config (the parent of its directory while stages follow it)."""
-    return Path(cfg.out).parent if cfg.stages else Path(cfg.out)
+    return Path(cfg.run.out).parent if cfg.stages else Path(cfg.run.out)
 
 
 def _stage_dirs(root: Path) -> list[Path]:
@@ -150,23 +151,28 @@ def _stage_dirs(root: Path) -> list[Path]:
 
 
 def _next_stage(cfg: TrainConfig, root: Path) -> TrainConfig:
-    """The stage after ``cfg`` (done, its result in cfg.out), started from that result."""
+    """The stage after ``cfg`` (done, its result in cfg.run.out), started from that result."""
     nxt = stage_config(cfg)
-    nxt = dataclasses.replace(nxt, out=str(stage_dir(root, nxt)))
-    return seeded_from(nxt, Path(cfg.out))
+    nxt = _with_run(nxt, out=str(stage_dir(root, nxt)))
+    return seeded_from(nxt, Path(cfg.run.out))
 
 
 def _resumed(saved: TrainConfig, flags: dict, out: Path) -> TrainConfig:
     """``saved`` with this invocation's flags: those of :data:`RESUME_MUTABLE` applied, any
     other that differs from the saved value refused (UsageError), ``out`` where it runs."""
     for k, v in flags.items():
-        if k not in RESUME_MUTABLE and v != getattr(saved, k):
-            raise UsageError(f"--resume: {k} = {v!r} differs from the checkpoint's {getattr(saved, k)!r}")
+        if k not in RESUME_MUTABLE and v != config_value(saved, k):
+            raise UsageError(f"--resume: {k} = {v!r} differs from the checkpoint's {config_value(saved, k)!r}")
     changes = {k: v for k, v in flags.items() if k in RESUME_MUTABLE}
     changes["out"] = str(out)
     changes["progress"] = flags.get("progress", True)
-    return build_config(preset=saved.preset, overrides={**saved.to_dict(), **changes},
+    return build_config(preset=saved.preset, file_values=saved.to_dict(), overrides=changes,
                         layer_preset=False)
+
+
+def _with_run(cfg: TrainConfig, **changes) -> TrainConfig:
+    """``cfg`` with other values of its :class:`jaxgait.config.RunConfig` (out, data)."""
+    return dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, **changes))
 
 
 def _resume_stages(root: Path, flags: dict):
@@ -180,7 +186,7 @@ def _resume_stages(root: Path, flags: dict):
     if (d / RESULT).exists():                    # that stage done: the next one, started afresh
         _, _, saved = read_result(d)
         nxt = _next_stage(saved, root)
-        return _resumed(nxt, flags, Path(nxt.out)), None
+        return _resumed(nxt, flags, Path(nxt.run.out)), None
     ckpt = jio.load_checkpoint(d / CHECKPOINT)
     saved = TrainConfig.from_dict(ckpt.meta.get("config", {}), source=f"{d / CHECKPOINT}")
     return _resumed(saved, flags, d), ckpt
@@ -199,7 +205,7 @@ def run_stages(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
         if rc or not cfg.stages:
             return rc
         cfg, ckpt, overwrite = _next_stage(cfg, root), None, True
-        print(f"{PROG}: stage {cfg.stage + 1} of {cfg.stage + 1 + len(cfg.stages)} in {cfg.out}",
+        print(f"{PROG}: stage {cfg.stage + 1} of {cfg.stage + 1 + len(cfg.stages)} in {cfg.run.out}",
               file=sys.stderr)
 
 
@@ -216,7 +222,7 @@ def seeded_from(cfg: TrainConfig, run_dir: Path) -> TrainConfig:
         _, best, saved = read_result(run_dir)
     except (ValueError, ConfigError) as e:
         raise UsageError(f"--init-from: {str(e).splitlines()[0]}") from None
-    sspec, spec = saved.controller_spec(), cfg.controller_spec()
+    sspec, spec = saved.controller, cfg.controller
     vals = {**sspec.fixed_values(),
             **{k: np.atleast_1d(v) for k, v in sspec.gene_values(np.asarray(best, np.float64)).items()}}
     table = spec.param_table()
@@ -224,7 +230,7 @@ def seeded_from(cfg: TrainConfig, run_dir: Path) -> TrainConfig:
     if not set(shared) & set(spec.genes):
         raise UsageError(f"--init-from {run_dir}: its controller shares no gene with this one "
                          f"({list(spec.genes)})")
-    contact = lambda c: dataclasses.asdict(c.contact_params())                  # noqa: E731
+    contact = lambda c: dataclasses.asdict(c.contact)                           # noqa: E731
     for key, of in (("muscles", lambda c: c.muscles), ("feedforward", lambda c: c.feedforward),
                     ("contact", contact)):
         a, b = of(saved), of(cfg)
@@ -234,9 +240,11 @@ def seeded_from(cfg: TrainConfig, run_dir: Path) -> TrainConfig:
             print(f"{PROG}: warning: --init-from {run_dir} was trained with {key} "
                   f"{a!r}, this run uses {b!r}", file=sys.stderr)
     start = {k: (float(v[0]) if v.size == 1 else [float(x) for x in v]) for k, v in shared.items()}
-    controller = {**cfg.controller, "values": {**(cfg.controller.get("values") or {}), **start}}
-    return build_config(preset=cfg.preset, overrides={**cfg.to_dict(), "controller": controller,
-                                                      "init_default": True}, layer_preset=False)
+    ctrl = cfg.controller.to_dict()
+    controller = {**ctrl, "values": {**(ctrl.get("values") or {}), **start}}
+    return build_config(preset=cfg.preset, file_values=cfg.to_dict(),
+                        overrides={"controller": controller, "search": {"init_default": True}},
+                        layer_preset=False)
 
 
 def prepare(args, *, writer: bool = True) -> tuple[TrainConfig, "jio.Checkpoint | None"]:
@@ -250,20 +258,20 @@ def prepare(args, *, writer: bool = True) -> tuple[TrainConfig, "jio.Checkpoint 
     if args.resume and args.overwrite:
         raise UsageError("--resume and --overwrite exclude each other")
     flags = _explicit(args)
-    out = Path(flags.get("out") or TrainConfig.out)
+    out = Path(flags.get("out") or RunConfig.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a directory")
     if not args.resume:
         file_values = load_config_file(args.config) if args.config else {}
         cfg = build_config(preset=args.preset, file_values=file_values, overrides=flags)
-        if cfg.data is not None:
-            cfg = dataclasses.replace(cfg, data=str(Path(cfg.data).resolve()))
+        if cfg.run.data is not None:
+            cfg = _with_run(cfg, data=str(Path(cfg.run.data).resolve()))
         if args.init_from is not None:
             cfg = seeded_from(cfg, Path(args.init_from))
         if writer and not args.overwrite and (_holds_run(out) or _holds_run(out / "stage1")):
             raise UsageError(f"--out {out} already holds a run; use --resume or --overwrite")
         if cfg.stages:                            # a staged search: its first stage in OUT/stage1
-            cfg = dataclasses.replace(cfg, out=str(stage_dir(out, cfg)))
+            cfg = _with_run(cfg, out=str(stage_dir(out, cfg)))
         return cfg, None
     if args.config or args.preset or args.init_from:
         raise UsageError("--resume uses the checkpoint's config; drop --config/--preset/--init-from")
@@ -280,9 +288,10 @@ def resolve_devices(cfg: TrainConfig) -> int:
     """The number of devices the run uses (all visible unless --devices limits it)."""
     import jax
     n = len(jax.devices())
-    if cfg.devices is not None and cfg.devices > n:
-        raise UsageError(f"--devices {cfg.devices}: only {n} device(s) visible")
-    return cfg.devices or n
+    devices = cfg.run.devices
+    if devices is not None and devices > n:
+        raise UsageError(f"--devices {devices}: only {n} device(s) visible")
+    return devices or n
 
 
 # --------------------------------------------------------------------------------------------
@@ -291,8 +300,8 @@ def resolve_devices(cfg: TrainConfig) -> int:
 
 def initial_state(cfg: TrainConfig, params, ckpt):
     """(search state, history dict of lists, generations done) from scratch or from the
-    checkpoint, for ``cfg.optimizer`` (:mod:`jaxgait.optimizers`)."""
-    opt = optimizers.get(cfg.optimizer)
+    checkpoint, for ``cfg.search.optimizer`` (:mod:`jaxgait.optimizers`)."""
+    opt = optimizers.get(cfg.search.optimizer)
     if ckpt is not None:
         arrays = ckpt.arrays
         state = opt.state_from_arrays({k[len("ga_"):]: v for k, v in arrays.items()
@@ -304,7 +313,7 @@ def initial_state(cfg: TrainConfig, params, ckpt):
     x0 = None if x0 is None else np.asarray(x0, np.float32)
     hist = {k: [] for k in HISTORY_KEYS}
     hist["archive"] = selection.empty_archive()
-    return opt.init(cfg.seed, params, x0), hist, 0
+    return opt.init(cfg.search.seed, params, x0), hist, 0
 
 
 def _archive_from_arrays(arrays: dict) -> dict:
@@ -318,7 +327,7 @@ def _archive_from_arrays(arrays: dict) -> dict:
 
 
 def save_ga_checkpoint(out: Path, state, hist: dict, cfg: TrainConfig, n_devices: int) -> None:
-    arrays = {f"ga_{k}": v for k, v in optimizers.get(cfg.optimizer).state_to_arrays(state).items()}
+    arrays = {f"ga_{k}": v for k, v in optimizers.get(cfg.search.optimizer).state_to_arrays(state).items()}
     arrays.update({f"hist_{k}": np.asarray(hist[k], np.float64) for k in HISTORY_KEYS})
     arch = hist["archive"]
     arrays.update({"archive_x": np.asarray(arch["x"], np.float64).reshape(len(arch["f"]), cfg.genome_dim),
@@ -331,8 +340,8 @@ def save_ga_checkpoint(out: Path, state, hist: dict, cfg: TrainConfig, n_devices
 
 def _progress(cfg: TrainConfig, start: int):
     from tqdm import tqdm
-    return tqdm(total=cfg.generations, initial=start, desc="GA", unit="gen", file=sys.stderr,
-                disable=not cfg.progress, dynamic_ncols=True)
+    return tqdm(total=cfg.search.generations, initial=start, desc="GA", unit="gen", file=sys.stderr,
+                disable=not cfg.run.progress, dynamic_ncols=True)
 
 
 def compiled_generation(state, evaluate_fn, params, optimizer: str = "ga"):
@@ -384,23 +393,23 @@ def timing_line(per_generation: float, compile_s: float, start: int, total: int,
 
 def run_ga(sim, cfg: TrainConfig, params, state, hist: dict, out: Path, n_devices: int, *,
            writer: bool = True):
-    """Generations until cfg.generations, a checkpoint after each (by the writer process);
+    """Generations until cfg.search.generations, a checkpoint after each (by the writer process);
     returns (state, hist, timing)."""
     from .sharding import shard_evaluate
 
-    opt = optimizers.get(cfg.optimizer)
+    opt = optimizers.get(cfg.search.optimizer)
     # one batched call over the whole population, its axis split over n_devices devices; the
     # rollouts stop early once every individual has fallen (Simulator.cost_fn(early_exit=True));
     # with each generation's longest rollout / t_f
     evaluate_fn = shard_evaluate(sim.cost_fn(early_exit=True, with_horizon=True), n_devices)
     timing = {"seconds": [], "compile_s": None, "horizon_fractions": []}
-    if int(state.generation) >= cfg.generations:
+    if int(state.generation) >= cfg.search.generations:
         return state, hist, timing
-    step, timing["compile_s"] = compiled_generation(state, evaluate_fn, params, cfg.optimizer)
+    step, timing["compile_s"] = compiled_generation(state, evaluate_fn, params, cfg.search.optimizer)
     start = int(state.generation)
     bar = _progress(cfg, start)
     try:
-        while int(state.generation) < cfg.generations:
+        while int(state.generation) < cfg.search.generations:
             t0 = time.perf_counter()
             state, frac = step(state)
             row = opt.history_row(state)          # host sync: the generation is done
@@ -415,7 +424,7 @@ def run_ga(sim, cfg: TrainConfig, params, state, hist: dict, out: Path, n_device
             frac = float(frac)
             timing["horizon_fractions"].append(frac)
             if len(timing["seconds"]) == 1:
-                bar.write(timing_line(dt, timing["compile_s"], start, cfg.generations, frac),
+                bar.write(timing_line(dt, timing["compile_s"], start, cfg.search.generations, frac),
                           file=sys.stderr)
             bar.update(1)
             bar.set_postfix(ordered_dict={"best": f"{row['best']:.4g}",
@@ -482,7 +491,7 @@ def write_outputs(out: Path, sim, cfg: TrainConfig, best_s: np.ndarray, hist: di
 
     warnings: list[str] = []
     jio.atomic_write_json(out / "metrics.json", result["metrics"])
-    write_history_csv(out / "cost_history.csv", hist, cfg.population)
+    write_history_csv(out / "cost_history.csv", hist, cfg.search.population)
     write_model_xml(out / "model.xml", sim)
     write_opensim(out, sim, summary, 0, name="jaxgait_best")
     _figure(warnings, "fig3_cost.png", plotting.plot_cost_history, hist["best"], hist["mean"],
@@ -507,26 +516,26 @@ def maybe_select(cfg: TrainConfig, gait, archive: dict, best_s, best_cost: float
     """The result chosen among the archive's best and the start genome by a ``select_seconds``
     rollout (:mod:`jaxgait.selection`; off when 0): (genome, its search cost, or None for the
     start genome, which the search did not evaluate; record or None)."""
-    if cfg.select_seconds <= 0:
+    if cfg.selection.seconds <= 0:
         return np.asarray(best_s), float(best_cost), None
     x0 = cfg.start_genome()
-    X, f, g = selection.candidates(archive, cfg.select_candidates,
+    X, f, g = selection.candidates(archive, cfg.selection.candidates,
                                    extra=[(best_s, best_cost, generation)] if np.isfinite(best_cost) else [],
                                    start=None if x0 is None else np.asarray(x0, np.float32))
     if len(f) == 0:
         return np.asarray(best_s), float(best_cost), None
-    sim_v = build_simulator(cfg, gait, t_final=cfg.select_seconds)
+    sim_v = build_simulator(cfg, gait, t_final=cfg.selection.seconds)
     t0 = time.perf_counter()
-    k, info = selection.choose(f, g, selection.validate(sim_v, X), cfg.select_seconds)
+    k, info = selection.choose(f, g, selection.validate(sim_v, X), cfg.selection.seconds)
     info["wall_s"] = time.perf_counter() - t0
     row = info["candidates"][k]
     what = ("the start genome (" if row["search_cost"] is None else
             f"generation {row['generation']}'s best (search cost {row['search_cost']:.6g}, ")
-    print(f"{PROG}: selection over {cfg.select_seconds:g} s of {len(f)} candidates (the archive's "
+    print(f"{PROG}: selection over {cfg.selection.seconds:g} s of {len(f)} candidates (the archive's "
           f"best and the start genome): {what}"
           f"{'falls at ' + format(row['fall_time_s'], '.2f') + ' s' if row['fallen'] else 'no fall'}; "
           f"{sum(not r['fallen'] for r in info['candidates'])} of {len(f)} walk the "
-          f"{cfg.select_seconds:g} s) in {info['wall_s']:.0f} s", file=sys.stderr)
+          f"{cfg.selection.seconds:g} s) in {info['wall_s']:.0f} s", file=sys.stderr)
     return X[k], (float(f[k]) if row["search_cost"] is not None else None), info
 
 
@@ -534,16 +543,16 @@ def maybe_refine(sim, cfg: TrainConfig, best_s, best_cost) -> tuple[np.ndarray, 
     """Adam refinement of the GA best (if refine_steps > 0); keeps the better of the two.
     ``best_cost`` None (a genome the search did not evaluate): its cost is the refinement's
     first evaluation, or stays None without refinement."""
-    if cfg.refine_steps <= 0:
+    if cfg.refine.steps <= 0:
         return np.asarray(best_s), best_cost, None
     from .refine import refine
     # the plain-scan cost: Simulator.cost's early-exit while_loop is not reverse-differentiable
     cost_batch = sim.cost_fn(early_exit=False)
     cost_one = lambda s: cost_batch(s[None])[0]      # noqa: E731
-    r = refine(cost_one, best_s, np.asarray(cfg.lo), np.asarray(cfg.hi), cfg.refine_steps,
-               lr=cfg.refine_lr, clip=cfg.refine_clip)
+    r = refine(cost_one, best_s, np.asarray(cfg.search.lo), np.asarray(cfg.search.hi), cfg.refine.steps,
+               lr=cfg.refine.lr, clip=cfg.refine.clip)
     used = r.cost_after < r.cost_before
-    info = {"steps": cfg.refine_steps, "cost_before": r.cost_before, "cost_after": r.cost_after,
+    info = {"steps": cfg.refine.steps, "cost_before": r.cost_before, "cost_after": r.cost_after,
             "used": bool(used), "s_refined": r.s_best.tolist(), "history": r.history.tolist()}
     if used:
         return r.s_best, r.cost_after, info
@@ -567,7 +576,7 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
     """The GA (checkpointed), the refinement, the final recorded rollouts and the outputs.
     ``writer`` False (processes other than 0): the GA only, nothing written."""
     sim = build_simulator(cfg, gait)
-    out = Path(cfg.out)
+    out = Path(cfg.run.out)
     if writer:
         out.mkdir(parents=True, exist_ok=True)
         if overwrite:
@@ -611,7 +620,7 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
         "paper_metrics": paper_metrics,
         "metrics": metrics,
         "generations_done": int(state.generation),
-        "evaluations": int(state.generation) * cfg.population,
+        "evaluations": int(state.generation) * cfg.search.population,
         "cost_history": {k: hist[k] for k in HISTORY_KEYS},
         "l_dist_m": sim.l_dist,
         "t_final_s": sim.t_final,
@@ -627,7 +636,7 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
             "generation_seconds": secs,
             # each generation's longest rollout / t_f: < 1 where the early exit cut it short
             "horizon_fractions": timing["horizon_fractions"],
-            "evaluations_per_s": (cfg.population * len(secs) / sum(secs)
+            "evaluations_per_s": (cfg.search.population * len(secs) / sum(secs)
                                   if secs and sum(secs) > 0 else None),
         },
     }
@@ -657,7 +666,7 @@ def main(argv=None) -> int:
             raise UsageError("a staged search runs in one process (each stage starts from the "
                              "result process 0 writes): run its stages as jobs of one stage each, "
                              "with stages = [] and --init-from the stage before")
-        gait = load_gait_data(cfg.data)
+        gait = load_gait_data(cfg.run.data)
         n_devices = resolve_devices(cfg)
     except SystemExit as e:                 # --help
         return int(e.code or 0)

@@ -59,7 +59,7 @@ def test_drift_term_observes_the_rollout_without_changing_it():
     # the paper's quick preset: the drift bookkeeping is the simulator's, whatever the controller,
     # and this controller compiles in half the time of the reflexes
     base = jconfig.build_config(preset="quick", overrides={"t_final": 0.15})
-    sims = [jeval.build_simulator(dataclasses.replace(base, cost={**base.cost, "lam_drift": lam}))
+    sims = [jeval.build_simulator(dataclasses.replace(base, cost=dataclasses.replace(base.cost, lam_drift=lam)))
             for lam in (0.0, 1.0)]
     g = jnp.asarray(base.default_genome(), jnp.float32)[None]
     a, b = (s.evaluate(g) for s in sims)

@@ -346,16 +346,16 @@ def test_resume_uses_the_saved_config_when_the_preset_changed(tmp_path, monkeypa
     cfg, out = _checkpointed_run(tmp_path, ["--preset", "quick", "--population", "4",
                                             "--generations", "3", "--data", str(data),
                                             "--out", str(tmp_path / "run")])
-    assert cfg.data == str(data.resolve())
+    assert cfg.run.data == str(data.resolve())
     # the preset changes after the first run: other sizes, and tables the saved config lacks
     changed = {**jconfig.PRESETS["quick"], "population": 99, "t_final": 9.0,
                "cost": {"lam_reserve": 1.0}, "muscle": {"width": 0.3}}
     monkeypatch.setitem(jconfig.PRESETS, "quick", changed)
-    assert jconfig.build_config(preset="quick").cost_params().lam_reserve == 1.0
+    assert jconfig.build_config(preset="quick").cost.lam_reserve == 1.0
     got = _capture_train(monkeypatch)
     for extra in ([], ["--data", str(data)]):
         assert jtrain.main(["--resume", "--out", str(out), "--no-progress"] + extra) == 0
-        assert got["cfg"].to_dict() == {**cfg.to_dict(), "progress": False}
+        assert got["cfg"] == jtrain._with_run(cfg, progress=False)
         assert got["ckpt"] is not None
 
 
@@ -459,9 +459,9 @@ def test_push_reaches_the_simulators_sim_params(monkeypatch):
     jeval.build_simulator(cfg, None, t_final=3.0, sim_overrides=jeval.parse_push("50,1,0.2"))
     sp = seen["sim_params"]
     assert (sp.push_force, sp.push_t0, sp.push_duration) == (50.0, 1.0, 0.2)
-    assert sp.t_final == 3.0 and sp.dt == cfg.dt and sp.robust_samples == cfg.robust_samples
+    assert sp.t_final == 3.0 and sp.dt == cfg.sim.dt and sp.robust_samples == cfg.sim.robust_samples
     jeval.build_simulator(cfg, None)
-    assert seen["sim_params"].push_force == 0.0 and seen["sim_params"].t_final == cfg.t_final
+    assert seen["sim_params"].push_force == 0.0 and seen["sim_params"].t_final == cfg.sim.t_final
 
 
 def test_parse_push():

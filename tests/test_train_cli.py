@@ -96,13 +96,13 @@ def test_bad_flags(capsys, tmp_path, argv, needle):
     ("contact_law.toml", "[contact]\nnormal_law = \"hunt-crossley\"\n", "contact.normal_law"),
     ("contact_law_number.toml", "[contact]\nnormal_law = 1.0\n", "contact.normal_law"),
     ("ga_elite.toml", "[ga]\nelite = 40\n", "ga.elite"),
-    ("ga_sbx_nan.toml", "sbx_eta = nan\n", "ga.sbx_eta"),
+    ("ga_sbx_nan.toml", "sbx_eta = nan\n", "sbx_eta must be finite"),            # as the file spells it
     ("dt_over_tf.toml", "t_final = 0.0001\ndt = 0.001\n", "must not exceed t_final"),
     ("contact_hc_stiffness.toml", "[contact]\nnormal_law = \"hunt_crossley\"\nhc_stiffness = 0.0\n",
      "contact.hc_stiffness"),
     ("stage_key.toml", "[[stages]]\nmuscles = \"kimjo\"\n", "stages[0]: 'muscles' cannot change"),
     ("stage_value.toml", "[[stages]]\nt_final = 5.0\n[[stages]]\ngenerations = 0\n",
-     "stages[1]: generations must be >= 1"),
+     "stages[1]: search.generations must be >= 1"),
     ("stage_table.toml", "stages = [1, 2]\n", "list of tables"),
     ("select_candidates.toml", "select_candidates = 0\n", "select_candidates"),
 ])
@@ -203,12 +203,12 @@ def test_config_precedence(tmp_path):
     f.write_text('preset = "paper"\ngenerations = 7\nhi = 9.0\n[cost]\nalpha = 20.0\n')
     vals = jconfig.load_config_file(f)
     cfg = jconfig.build_config(file_values=vals, overrides={"generations": 3})
-    assert cfg.preset == "paper" and cfg.population == 4096      # from the preset
-    assert cfg.generations == 3                                  # flag beats file
-    assert cfg.hi == (9.0,) * 9 and cfg.cost_params().alpha == 20.0
+    assert cfg.preset == "paper" and cfg.search.population == 4096      # from the preset
+    assert cfg.search.generations == 3                                  # flag beats file
+    assert cfg.search.hi == (9.0,) * 9 and cfg.cost.alpha == 20.0
     cfg2 = jconfig.build_config(preset="quick", file_values=vals)
-    assert cfg2.preset == "quick" and cfg2.population == jconfig.PRESETS["quick"]["population"]
-    assert cfg2.generations == 7                                 # file beats preset
+    assert cfg2.preset == "quick" and cfg2.search.population == jconfig.PRESETS["quick"]["population"]
+    assert cfg2.search.generations == 7                                 # file beats preset
     assert jconfig.TrainConfig.from_dict(cfg.to_dict()) == cfg   # round trip
 
 
@@ -217,17 +217,17 @@ def test_one_default_and_tables():
     and horizon fields, and a key given twice (top level and table) is refused."""
     d, t = jconfig.build_config(), jconfig.TrainConfig()
     for f in jconfig.dataclasses.fields(t):
-        if f.name not in ("lo", "hi", "controller"):
+        if f.name != "search":
             assert getattr(d, f.name) == getattr(t, f.name), f.name
-    assert d.controller_spec() == t.controller_spec()
+    assert jconfig.dataclasses.replace(d.search, lo=None, hi=None) == t.search
     cfg = jconfig.build_config(preset="quick", file_values={
         "ga": {"population": 8, "mutation_rate": 0.5}, "sim": {"t_final": 2.0, "decimation": 5},
         "cost": {"alpha": 20.0}})
-    assert (cfg.population, cfg.mutation_rate, cfg.t_final) == (8, 0.5, 2.0)
+    assert (cfg.search.population, cfg.search.mutation_rate, cfg.sim.t_final) == (8, 0.5, 2.0)
     assert cfg.sim_params().decimation == 5 and cfg.sim_params().t_final == 2.0
-    assert cfg.cost_params().alpha == 20.0 and cfg.optimizer == "ga"      # quick's, kept
+    assert cfg.cost.alpha == 20.0 and cfg.search.optimizer == "ga"      # quick's, kept
     r = jconfig.build_config(file_values={"cost": {"lam_grf": 3.0}})       # default + one term
-    assert r.cost_params().lam_grf == 3.0 and r.cost_params().lam_speed == 100.0
+    assert r.cost.lam_grf == 3.0 and r.cost.lam_speed == 100.0
     with pytest.raises(jconfig.ConfigError, match="both"):
         jconfig.build_config(file_values={"population": 8, "ga": {"population": 9}})
     with pytest.raises(jconfig.ConfigError, match="ga.popsize"):
@@ -250,8 +250,8 @@ def test_config_base_chain(tmp_path):
         "preset": "quick", "population": 6, "generations": 4, "t_final": 2.0, "seed": 5,
         "cost": {"alpha": 30.0, "y_up": 0.2}, "controller": {"bounds": {"s": [0.5, 4.0]}}})
     assert chained == flat
-    assert (chained.population, chained.t_final, chained.hi[0]) == (6, 2.0, 4.0)
-    assert chained.cost_params().y_up == 0.2 and chained.cost_params().alpha == 30.0
+    assert (chained.search.population, chained.sim.t_final, chained.search.hi[0]) == (6, 2.0, 4.0)
+    assert chained.cost.y_up == 0.2 and chained.cost.alpha == 30.0
 
 
 def test_config_base_errors(tmp_path):
@@ -272,8 +272,8 @@ def test_committed_stage_config_resolves_through_its_bases():
     that docs/results.md §0.20 states (16 x 15, 12 s, mean over the 8 samples, speed floor)."""
     f = Path(__file__).resolve().parent.parent / "experiments/configs/reflex_seed3_stride_vmin_axes_mean12.toml"
     cfg = jconfig.build_config(file_values=jconfig.load_config_file(f))
-    sp, cp = cfg.sim_params(), cfg.cost_params()
-    assert (cfg.population, cfg.generations, cfg.t_final, cfg.cma_sigma) == (16, 15, 12.0, 0.02)
+    sp, cp = cfg.sim_params(), cfg.cost
+    assert (cfg.search.population, cfg.search.generations, cfg.sim.t_final, cfg.search.cma_sigma) == (16, 15, 12.0, 0.02)
     assert (sp.robust_samples, sp.robust_design, sp.robust_reduce, sp.substeps) == (8, "axes", "mean", 4)
     assert (sp.robust_dv, sp.robust_dpitch, sp.robust_push) == (0.10, 0.05, 50.0)
     assert (cp.lam_stride, cp.lam_speed, cp.v_min) == (200.0, 1000.0, 1.25)
@@ -285,7 +285,7 @@ def test_saved_config_does_not_depend_on_presets():
     saved = jconfig.build_config(preset="quick").to_dict() | {"preset": "default"}
     cfg = jconfig.TrainConfig.from_dict(saved)
     assert cfg.to_dict() == saved
-    assert cfg.controller_spec().parts == ("feedforward", "trunk") and cfg.genome_dim == 9
+    assert cfg.controller.parts == ("feedforward", "trunk") and cfg.genome_dim == 9
     assert cfg != jconfig.build_config(preset="default")
 
 
@@ -295,12 +295,12 @@ def test_contact_constants_follow_the_run():
     stiffnesses it was trained with (twice [GC06]'s), so it re-simulates unchanged."""
     from jaxgait.params import LEGACY_CONTACT, ContactParams
     new = jconfig.build_config()
-    assert new.contact_params() == ContactParams() and ContactParams().ky_per_bw == 100.0
+    assert new.contact == ContactParams() and ContactParams().ky_per_bw == 100.0
     soft = jconfig.build_config(overrides={"contact": {"ky_per_bw": 50.0}})
     back = jconfig.TrainConfig.from_dict(soft.to_dict())
-    assert back == soft and back.contact_params().ky_per_bw == 50.0
+    assert back == soft and back.contact.ky_per_bw == 50.0
     old = {k: v for k, v in new.to_dict().items() if k != "contact"}
-    legacy = jconfig.TrainConfig.from_dict(old).contact_params()
+    legacy = jconfig.TrainConfig.from_dict(old).contact
     assert (legacy.ky_per_bw, legacy.kx_per_bw) == (200.0, 20.0)
     assert legacy == ContactParams(**LEGACY_CONTACT)
     assert legacy.vmax_y == ContactParams().vmax_y
@@ -312,24 +312,24 @@ def test_presets_valid_and_paper_numbers():
     for name in jconfig.PRESETS:
         jconfig.build_config(preset=name)
     p = jconfig.build_config(preset="paper")
-    assert (p.population, p.generations, p.t_final) == (4096, 30, 10.0)
+    assert (p.search.population, p.search.generations, p.sim.t_final) == (4096, 30, 10.0)
     # No flags = the muscles alone: the reflex controller, no part with joint-torque outputs ...
     d = jconfig.build_config()
     r = jconfig.build_config(preset="reflex")
     assert d.preset == "default" and d.to_dict() | {"preset": "reflex"} == r.to_dict()
-    parts = d.controller_spec().build().parts
+    parts = d.controller.build().parts
     assert not any(getattr(q, "torque_output", False) for q in parts)
-    assert "reserve" not in d.controller_spec().parts and d.muscles == "gh10"
+    assert "reserve" not in d.controller.parts and d.muscles == "gh10"
     # ... the reserve fallback keeps its 18 genes (9 scales, θ_des, 8 reserve gains) ...
     w = jconfig.build_config(preset="walk")
-    assert len(w.lo) == len(w.hi) == 9 + len(jconfig.WALK_TUNED) and "reserve" in w.controller_spec().parts
+    assert len(w.search.lo) == len(w.search.hi) == 9 + len(jconfig.WALK_TUNED) and "reserve" in w.controller.parts
     # ... and `quick` / `paper` are the paper's controller, with the paper's s inside the bounds.
     for name in ("quick", "paper"):
         q = jconfig.build_config(preset=name)
-        spec = q.controller_spec()
+        spec = q.controller
         assert spec.parts == ("feedforward", "trunk") and spec.genes == ("s",) and spec.clock == "free"
-        assert q.lo == (0.5,) * 9 and q.hi == (8.0,) * 9
-        assert all(lo <= s <= hi for lo, s, hi in zip(q.lo, jconfig.PAPER_S, q.hi))
+        assert q.search.lo == (0.5,) * 9 and q.search.hi == (8.0,) * 9
+        assert all(lo <= s <= hi for lo, s, hi in zip(q.search.lo, jconfig.PAPER_S, q.search.hi))
 
 
 def test_gpu_presets_solve_by_gauss_jordan_and_saved_runs_keep_their_solver():
@@ -356,7 +356,7 @@ def test_gpu_presets_solve_by_gauss_jordan_and_saved_runs_keep_their_solver():
     del saved["sim"]["solver"], saved["sim"]["unroll"]
     back = jconfig.TrainConfig.from_dict(saved)
     assert (back.sim_params().solver, back.sim_params().unroll) == ("lu", "none")
-    assert back.sim["robust_dpitch"] == 0.05
+    assert back.sim.robust_dpitch == 0.05
     # a default-preset run saved before 2026-12-22 (sim table without substeps or bookkeeping)
     # keeps the plain step, though today's default run is multi-rate
     old = jconfig.build_config(preset="reflex-5s").to_dict() | {"preset": "default"}
@@ -427,7 +427,7 @@ def one_simulator_per_config():
     cache = {}
 
     def cached(cfg, gait=None, **kw):
-        if kw or (gait is not None and cfg.data is None):
+        if kw or (gait is not None and cfg.run.data is None):
             return real(cfg, gait, **kw)
         key = json.dumps({k: v for k, v in cfg.to_dict().items() if k not in SEARCH_ONLY},
                          sort_keys=True, default=str)
@@ -455,11 +455,11 @@ def test_tiny_train_outputs(tiny_run):
     res = jio.read_json(tiny_run / "result.json")
     # The paper's genome: the 9 scales s, within the preset's bounds.
     cfg = jconfig.build_config(preset="quick")
-    lo, hi = cfg.lo, cfg.hi
+    lo, hi = cfg.search.lo, cfg.search.hi
     assert len(res["best_s"]) == len(lo) == cfg.genome_dim == 9
     assert all(a <= x <= b for a, x, b in zip(lo, res["best_s"], hi))
     assert res["paper_s"] == list(jconfig.PAPER_S) and res["paper_cost"] is not None
-    assert res["config"]["population"] == 4 and res["devices"] >= 1
+    assert res["config"]["search"]["population"] == 4 and res["devices"] >= 1
     assert res["warnings"] == []         # every figure was written
     assert set(res["versions"]) >= {"python", "jax", "jaxlib", "mujoco", "mujoco-mjx", "optax",
                                     "numpy", "jaxgait"}
@@ -484,10 +484,10 @@ def test_init_from_starts_at_the_saved_genome(tiny_run, tmp_path, capsys):
                                              "--out", str(tmp_path / "new")])
     cfg, _ = jtrain.prepare(args)
     same_contact = capsys.readouterr().err
-    assert cfg.init_default
-    spec = cfg.controller_spec()
+    assert cfg.search.init_default
+    spec = cfg.controller
     start = np.asarray(cfg.start_genome())
-    lo, hi = np.asarray(cfg.lo), np.asarray(cfg.hi)
+    lo, hi = np.asarray(cfg.search.lo), np.asarray(cfg.search.hi)
     i = 0
     for name, n, _, _ in spec.layout():
         want = np.clip(best, lo[i:i + n], hi[i:i + n]) if name == "s" else \
@@ -568,10 +568,10 @@ def test_rerun_refused_then_overwrite_with_config_and_refine(tiny_run, tmp_path,
     assert not any(k.endswith(".tmp") or k.startswith(".") for k in after)
 
     new = jio.read_json(out / "result.json")
-    assert new["config"]["seed"] == 11 and new["config"]["refine_steps"] == 2
-    assert new["config"]["sim"]["remat_chunk"] == 400 and new["config"]["t_final"] == 0.3
-    assert jio.load_checkpoint(out / "checkpoint.npz").meta["config"]["seed"] == 11
-    assert new["config"]["generations"] == 1 and old["config"]["seed"] == 3
+    assert new["config"]["search"]["seed"] == 11 and new["config"]["refine"]["steps"] == 2
+    assert new["config"]["sim"]["remat_chunk"] == 400 and new["config"]["sim"]["t_final"] == 0.3
+    assert jio.load_checkpoint(out / "checkpoint.npz").meta["config"]["search"]["seed"] == 11
+    assert new["config"]["search"]["generations"] == 1 and old["config"]["search"]["seed"] == 3
     assert len(new["cost_history"]["best"]) == 1 and len(old["cost_history"]["best"]) == 2
     assert new["ga_best_s"] != old["ga_best_s"]
 
@@ -665,7 +665,7 @@ def test_archive_holds_each_generations_best_and_selection_picks_the_lowest_long
     arch = jtrain._archive_from_arrays(arrays)
     assert arch["generation"] == [1, 2]
     np.testing.assert_array_equal(np.float32(arch["f"]), np.float32(res["cost_history"]["best"]))
-    cfg = jconfig.build_config(preset="quick", overrides={**res["config"], "select_seconds": 0.6})
+    cfg = jconfig.build_config(preset="quick", file_values=res["config"], overrides={"select_seconds": 0.6})
     x, f, info = jtrain.maybe_select(cfg, None, arch, np.asarray(res["ga_best_s"]),
                                      res["ga_best_cost"], 2)
     rows = info["candidates"]
@@ -686,18 +686,25 @@ def test_stage_config_lays_each_stage_over_the_one_before():
     (and nothing else), counts its index, and holds the stages still to come; a flag given for
     the first stage (here the seed) reaches every stage whose table does not set it."""
     first = jconfig.build_config(overrides={"seed": 7, "population": 16})
-    assert first.stage == 0 and len(first.stages) == 2 and first.select_seconds == 0
+    assert first.stage == 0 and len(first.stages) == 2 and first.selection.seconds == 0
     second = jconfig.stage_config(first)
     third = jconfig.stage_config(second)
     for cfg, table in ((second, jconfig.DEFAULT_STAGES[0]), (third, jconfig.DEFAULT_STAGES[1])):
-        for k, v in table.items():
-            assert getattr(cfg, k) == v, k
-        assert (cfg.seed, cfg.population) == (7, 16)
+        for path, v in _paths(table).items():
+            assert jconfig.config_value(cfg, path) == v, path
+        assert (cfg.search.seed, cfg.search.population) == (7, 16)
     assert (second.stage, len(second.stages), third.stage, third.stages) == (1, 1, 2, ())
-    changed = {k for k, v in first.to_dict().items() if third.to_dict()[k] != v}
-    assert changed == {"t_final", "generations", "select_seconds", "stage", "stages"}
+    a, b = _paths(first.to_dict()), _paths(third.to_dict())
+    assert {k for k in a if b[k] != a[k]} == {"sim.t_final", "search.generations", "selection.seconds",
+                                              "stage", "stages"}
     with pytest.raises(jconfig.ConfigError, match="no stage follows"):
         jconfig.stage_config(third)
+
+
+def _paths(d: dict) -> dict:
+    """A config dict's values by table.field (a table's dict-valued fields whole)."""
+    return {f"{k}.{kk}" if isinstance(v, dict) else k: vv for k, v in d.items()
+            for kk, vv in (v.items() if isinstance(v, dict) else [(k, v)])}
 
 
 #: A second stage that changes the seed and the generations only: its programs (population,
@@ -735,13 +742,16 @@ def test_staged_run_killed_in_and_between_stages_resumes_and_starts_the_next_fro
     first, last = (jio.read_json(d / "result.json") for d in (out / "stage1", out))
     base = jio.read_json(tiny_run / "result.json")
     assert first["best_s"] == base["best_s"] and first["cost_history"] == base["cost_history"]
-    assert first["config"]["stage"] == 0 and first["config"]["stages"] == [{"generations": 1, "seed": 4}]
-    want = jconfig.stage_config(jconfig.TrainConfig.from_dict(first["config"])).to_dict()
+    assert first["config"]["stage"] == 0
+    assert first["config"]["stages"] == [{"search": {"generations": 1, "seed": 4}}]
+    want = _paths(jconfig.stage_config(jconfig.TrainConfig.from_dict(first["config"])).to_dict())
     cl = last["config"]
-    assert (cl["stage"], cl["stages"], cl["generations"], cl["seed"]) == (1, [], 2, 4)
+    assert (cl["stage"], cl["stages"], cl["search"]["generations"], cl["search"]["seed"]) == (1, [], 2, 4)
     # only where it runs, where it starts (the first stage's genome, seeded: init_default) and
     # the generations of the resume's flag
-    assert {k for k in want if cl[k] != want[k]} == {"out", "controller", "init_default", "generations"}
+    got = _paths(cl)
+    assert {k for k in want if got[k] != want[k]} == {"run.out", "controller.values", "search.init_default",
+                                                      "search.generations"}
     np.testing.assert_array_equal(np.float32(cl["controller"]["values"]["s"]), np.float32(first["best_s"]))
     assert len(last["cost_history"]["best"]) == 2
 
@@ -759,10 +769,10 @@ def test_selection_keeps_the_start_genome_when_the_search_found_nothing_better()
     genome, with no search cost (the search never evaluated it), and each candidate's recorded
     cost ranks the later fall lower."""
     base = jconfig.build_config(preset="quick")
-    values = {**(base.controller.get("values") or {}), "s": [8.0] * 9}
+    ctrl = base.controller.to_dict()
     cfg = jconfig.build_config(preset="quick", overrides={
         "t_final": 0.3, "init_default": True, "select_seconds": 0.6,
-        "controller": {**base.controller, "values": values}})
+        "controller": {**ctrl, "values": {**ctrl["values"], "s": [8.0] * 9}}})
     archive = {"x": [[0.5] * 9], "f": [1.0], "generation": [1]}
     x, f, info = jtrain.maybe_select(cfg, None, archive, np.full(9, 0.5), 1.0, 1)
     rows = info["candidates"]
