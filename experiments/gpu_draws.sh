@@ -9,6 +9,7 @@
 #                 experiments/configs/default_stage2_10s.toml --init-from it
 #       staged    the default run (train with no config: the staged search, DEFAULT_STAGES)
 #       same      the CPU draws' run (CPU_CONFIG), seeds NCPU, NCPU+1, ... (so no seed repeats)
+#       none      no GPU draw (the GPU left to another script run beside this one)
 # Usage: bash experiments/gpu_draws.sh OUT [LIMIT (s)] [NCPU] [CPU_CONFIG] [GPU_MODE]
 #   (CPU_CONFIG "-": the 5 s default run of before 2026-12-22, --preset reflex-5s, with
 #   --select-seconds 20; "default": the default run, the staged search)
@@ -52,7 +53,7 @@ for k in $(seq 0 $((ncpu - 1))); do
     draw cpu$k $((t_end - SECONDS - 15)) '--replicas 8' $cpu_args --seed $k" &
 done
 k=0
-while [ $((t_end - SECONDS)) -gt 150 ]; do
+while [ "$gpu_mode" != none ] && [ $((t_end - SECONDS)) -gt 150 ]; do
   case $gpu_mode in
     robust3) draw gpu$k $((t_end - SECONDS)) "--replicas 8" \
                --config experiments/configs/default_robust3.toml --select-seconds 20 --seed $k ;;
