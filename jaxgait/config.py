@@ -85,7 +85,7 @@ from typing import Any
 import numpy as np
 
 from .controller import ControllerSpec, is_legacy, spec_from_legacy
-from .ga import GAOperators, GAParams
+from .ga import GAOperators
 from .params import (FEEDFORWARDS, LEGACY_CONTACT, LEGACY_SIM, MUSCLE_SETS, NORMAL_LAWS,  # noqa: F401
                      PAPER_S, RECORDED_SIM, ContactParams, CostParams, MuscleParams, SimParams, muscle_set)
 
@@ -164,11 +164,10 @@ class SearchConfig(GAOperators):
     def params(self, dim: int):
         """The static parameters of ``optimizer`` (:mod:`jaxgait.optimizers`) for a genome of
         ``dim`` genes."""
-        if self.optimizer == "ga":
-            return GAParams(population=self.population, lo=self.lo, hi=self.hi, dim=dim, **self.operators())
         from . import optimizers
-        return optimizers.get(self.optimizer).make_params(
-            self.population, self.lo, self.hi, dim, sigma0=self.cma_sigma)
+        settings = self.operators() if self.optimizer == "ga" else {"sigma0": self.cma_sigma}
+        return optimizers.get(self.optimizer).make_params(self.population, self.lo, self.hi, dim,
+                                                          **settings)
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from jaxgait import config as jconfig
+from jaxgait import ga
 from jaxgait import train as jtrain
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -72,7 +73,7 @@ def test_tables_are_the_train_config_stages():
     fields = {f.name for f in dataclasses.fields(jconfig.TrainConfig)}
     assert set(jconfig.TABLES) <= fields
     assert {f.name for f in dataclasses.fields(jconfig.SearchConfig)} >= \
-        {f.name for f in dataclasses.fields(jconfig.GAParams)} - {"dim"}
+        {f.name for f in dataclasses.fields(ga.GAParams)} - {"dim"}
 
 
 @pytest.mark.parametrize("table, name, value", SETTINGS, ids=[f"{t}.{n}" for t, n, _ in SETTINGS])
