@@ -737,7 +737,7 @@ def _table_value(table: str, key: str, v):
 
 def _typed(name: str, default, v):
     """``v`` with the type of the field's ``default``: a bool, an integer (also a whole float),
-    a number (as float) or a string."""
+    a number (as float), a tuple of numbers of the default's length, or a string."""
     if isinstance(default, bool):
         if not isinstance(v, bool):
             raise ConfigError(f"{name} must be true or false, got {v!r}")
@@ -748,6 +748,10 @@ def _typed(name: str, default, v):
         return int(v)
     if isinstance(default, float):
         return _number(name, v)
+    if isinstance(default, tuple):                 # a fixed-length vector of numbers
+        if not isinstance(v, (list, tuple)) or len(v) != len(default):
+            raise ConfigError(f"{name} must be a list of {len(default)} numbers, got {v!r}")
+        return tuple(_number(name, x) for x in v)
     if isinstance(default, str) and not isinstance(v, str):
         raise ConfigError(f"{name} must be a string, got {v!r}")
     return v

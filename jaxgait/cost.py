@@ -10,6 +10,9 @@
                                 (stride-time band, T̂ = t_fall / strides; 0 in every preset)
       + λ_d mean_k |W (z_k - z_{k-1})|²
                                 (stride-to-stride drift at right heel strikes; 0 in every preset)
+      + λ_θ mean_t Σ_legs Σ_j w_j (θ_j - θ̄_j(φ_leg))²
+                                (joint-angle tracking of the data, each leg's phase from its
+                                last heel strike; 0 in every preset)
 
 with l_dist = v_data t_f. y_o^u and y_o^d are taken relative to the initial trunk COM height.
 The barrier is a time average ([not in paper]: the paper does not say whether it is taken at t_f;
@@ -52,6 +55,8 @@ def cost(summary: Summary, l_dist, cp: CostParams = CostParams()):
         c = c + cp.lam_stride * stride_band(summary, cp)
     if cp.lam_drift:
         c = c + cp.lam_drift * summary.drift
+    if cp.lam_track:
+        c = c + cp.lam_track * summary.track_sq
     bad = ~jnp.isfinite(c) | summary.diverged
     return jnp.where(bad, WORST_COST, jnp.minimum(c, WORST_COST))
 

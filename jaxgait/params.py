@@ -596,12 +596,26 @@ class CostParams:
     lam_drift: float = 0.0
     #: Right heel strikes left out at the start (the transient from the initial state).
     drift_skip: int = 2
+    #: [not in paper, not in SCONE's objective] joint-angle tracking of the gait data, a
+    #: hybrid predictive/tracking objective (the correlation targets of issue 10 §4 are on
+    #: these angles; docs/results.md §0.32 shows a search without it trading the ankle's
+    #: shape for a lower heel-strike load):
+    #: + λ_θ mean_t Σ_legs Σ_j w_j (θ_j(t) - θ̄_j(φ_leg(t)))²   (rad²)
+    #: over hip, knee and ankle, with θ̄ the data's right-leg angles (Tables.ref) at the leg's
+    #: own phase φ_leg = clip((t - t_HS,leg) / T_data, 0, 1), t_HS,leg the leg's last heel
+    #: strike (the right leg's at t = 0 and the left leg's at -T_data/2 before the first:
+    #: the initial state is the data's at those phases) and T_data the data's stride. It is
+    #: the time-normalised error of each stride against the data, independent of the
+    #: controller's clock. 0 (off) in every preset.
+    lam_track: float = 0.0
+    #: w_j of the tracking term: hip, knee, ankle.
+    track_weights: tuple = (1.0, 1.0, 1.0)
 
     def check(self) -> "CostParams":
         """Self, or a ValueError (one line) naming the first weight or constant out of range:
         every weight λ ≥ 0, α and the torque scale > 0, y_o^d < y_o^u, 0 < stride_min < stride_max."""
         for name in ("lam1", "lam2", "lam_fall", "lam_reserve", "lam_speed", "lam_effort",
-                     "lam_grf", "lam_limit", "lam_stride", "lam_drift"):
+                     "lam_grf", "lam_limit", "lam_stride", "lam_drift", "lam_track"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"cost.{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.stride_min < self.stride_max:
@@ -612,6 +626,10 @@ class CostParams:
                 raise ValueError(f"cost.{name} must be > 0, got {getattr(self, name)}")
         if not (self.drift_skip >= 0 and float(self.drift_skip).is_integer()):
             raise ValueError(f"cost.drift_skip must be a whole number >= 0, got {self.drift_skip}")
+        w = self.track_weights
+        if not (isinstance(w, tuple) and len(w) == 3 and all(float(x) >= 0 for x in w)):
+            raise ValueError(f"cost.track_weights must be a tuple of 3 weights >= 0 (hip, knee, "
+                             f"ankle), got {w!r}")
         if not self.y_down < self.y_up:
             raise ValueError(f"cost.y_down ({self.y_down}) must be below cost.y_up ({self.y_up})")
         return self

@@ -40,7 +40,7 @@ from . import activations, body, contact, muscles
 from .control.base import Composite, Env, Tables
 from .control.clock import Clock
 from .control.initial import offsets as initial_offsets
-from .control.paper import THETA_DES
+from .control.paper import THETA_DES, sample_profile
 from .controller import ControllerSpec, is_legacy, spec_from_legacy
 from .cost import barrier, cost as cost_fn
 from .muscles import ce_step, ce_velocity, equilibrium_l_ce  # noqa: F401  (re-exported)
@@ -79,6 +79,7 @@ class SimState:
     pen_sum: jax.Array     # (3,)  ∫ dt of: mean a³, Σ_feet GRF excess², Σ (τ_limit/100)²
     z_strike: jax.Array    # (Z,)  stride state at the last right heel strike (Z = 0: drift term off)
     drift: jax.Array       # (2,)  Σ |W Δz|² over the strides counted, and their number
+    track: jax.Array       # (3,)  t_HS right, t_HS left (s), ∫ tracking error dt (0,: term off)
     alive: jax.Array       # bool
     fallen: jax.Array      # bool
     diverged: jax.Array    # bool
@@ -317,6 +318,7 @@ def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, p
         heel_strikes=state.heel_strikes + strike.astype(jnp.int32),
         tau_sq=tau_sq, pen_sum=state.pen_sum + st.dt * pen,
         **_drift_update(st, state, strike[0], qpos_new, qvel_new),
+        **_track_update(st, state, strike, thetas, tables),
     )
     return _account(st, state, new, grf, st.dt) if account else (new, grf)
 
@@ -339,6 +341,21 @@ def _drift_update(st: Statics, state: SimState, strike_r, qpos, qvel) -> dict:
     d = jnp.sum((w * (z - state.z_strike)) ** 2)
     inc = jnp.where(counted, jnp.stack([d, jnp.ones((), z.dtype)]), 0.0)
     return {"z_strike": jnp.where(strike_r, z, state.z_strike), "drift": state.drift + inc}
+
+
+def _track_update(st: Statics, state: SimState, strike, thetas, tables: Tables) -> dict:
+    """``track`` after a step (CostParams.lam_track): ∫ += dt Σ_legs Σ_j w_j (θ_j - θ̄_j(φ_leg))²
+    at the step's start, φ_leg = clip((t - t_HS,leg) / T_data, 0, 1); then each leg's t_HS
+    becomes t + dt at its heel strike. Nothing (the field unchanged, shape (0,)) when off."""
+    if not st.costp.lam_track:
+        return {}
+    t_hs = state.track[:2]
+    phase = jnp.clip((state.t - t_hs) / st.stride_time, 0.0, 1.0)          # (2,)
+    ref = sample_profile(tables.ref, phase)[:, :3]                           # (2, 3)
+    w = jnp.asarray(st.costp.track_weights, thetas.dtype)
+    err = jnp.sum(w * (thetas - ref) ** 2)
+    t_hs = jnp.where(strike, state.t + st.dt, t_hs)
+    return {"track": jnp.concatenate([t_hs, state.track[2:] + st.dt * err])}
 
 
 def _account(st: Statics, old: SimState, new: SimState, grf, h):
@@ -535,6 +552,8 @@ def initial_state(st: Statics, params: dict, tables: Tables, q0_legs, qd0_legs, 
         y_max=com[1], barrier_sum=zero, tau_sq=jnp.zeros(2, dtype), pen_sum=jnp.zeros(3, dtype),
         z_strike=jnp.zeros(len(DRIFT_SCALES) if st.costp.lam_drift else 0, dtype),
         drift=jnp.zeros(2, dtype),
+        track=(jnp.array([0.0, -0.5 * st.stride_time, 0.0], dtype) if st.costp.lam_track
+               else jnp.zeros(0, dtype)),
         alive=jnp.array(True), fallen=jnp.array(False), diverged=jnp.array(False),
         fall_time=jnp.asarray(st.sp.t_final, dtype),
     )
@@ -583,7 +602,9 @@ def _summarize(st: Statics, state: SimState, trajectory) -> Summary:
         mean_speed=(com[0] - state.x_init) / jnp.minimum(t_run, t_end),
         t_final=jnp.asarray(st.sp.t_final, com.dtype), effort=state.pen_sum[0] / t_run,
         grf_excess=state.pen_sum[1] / t_run, limit_sq=state.pen_sum[2] / t_run,
-        drift=state.drift[0] / jnp.maximum(state.drift[1], 1.0), trajectory=trajectory,
+        drift=state.drift[0] / jnp.maximum(state.drift[1], 1.0),
+        track_sq=state.track[2] / t_run if st.costp.lam_track else jnp.zeros_like(t_run),
+        trajectory=trajectory,
     )
 
 

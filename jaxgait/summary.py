@@ -33,6 +33,8 @@ class Summary:
       limit_sq:     ()   time mean of Σ_joints (τ_limit / CostParams.limit_scale_nm)² (CostParams.lam_limit).
       drift:        ()   mean |W Δz|² between consecutive right heel strikes (CostParams.lam_drift;
                          0 when the term is off or no stride was counted).
+      track_sq:     ()   time mean of Σ_legs Σ_j w_j (θ_j - θ̄_j(φ_leg))², the joint-angle
+                         tracking error against the data (CostParams.lam_track; 0 when off).
       trajectory:   dict of decimated arrays (time, qpos, act, grf, ...) or None.
     """
 
@@ -54,4 +56,5 @@ class Summary:
     grf_excess: jax.Array
     limit_sq: jax.Array
     drift: jax.Array | float = 0.0
+    track_sq: jax.Array | float = 0.0
     trajectory: dict | None = field(default=None)

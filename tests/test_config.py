@@ -39,12 +39,15 @@ def _candidates(default):
         return [default * 1.001, 0.5] if default else [0.5]
     if isinstance(default, str):
         return [s for s in STRINGS if s != default]
-    return [1, 0.25, 9.0, "gait.csv"]                 # None or bounds: devices, data, lo, hi
+    # None, bounds or a vector: devices, data, lo, hi, cost.track_weights
+    return [1, 0.25, 9.0, "gait.csv", [0.5, 1.5, 2.5]]
 
 
 def _expected(table, name, value):
     if (table, name) in (("search", "lo"), ("search", "hi")):
         return (float(value),) * 9
+    if isinstance(value, list):
+        return tuple(value)
     return value
 
 

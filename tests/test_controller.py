@@ -170,7 +170,7 @@ def _state(statics, **kw):
                 v_ce=jnp.zeros((2, 9)), anchor=jnp.zeros(4), t=z, phase0=jnp.zeros(2), ctrl=(),
                 foot_on=jnp.array([True, False]), t_off=jnp.zeros(2), heel_strikes=jnp.zeros(2, jnp.int32),
                 y_init=jnp.asarray(1.2), x_init=z, y_min=z, y_max=z, barrier_sum=z, tau_sq=jnp.zeros(2),
-                pen_sum=jnp.zeros(3), z_strike=jnp.zeros(0), drift=jnp.zeros(2),
+                pen_sum=jnp.zeros(3), z_strike=jnp.zeros(0), drift=jnp.zeros(2), track=jnp.zeros(0),
                 alive=jnp.array(True), fallen=jnp.array(False),
                 diverged=jnp.array(False), fall_time=z)
     base.update(kw)

@@ -1,17 +1,14 @@
 """The stride-to-stride drift term (CostParams.lam_drift): it counts the change of the stride
 state between consecutive right heel strikes, only after the first drift_skip of them, only at
-strikes; a periodic sequence costs nothing; and switching it on observes the rollout without
-changing it (every other field of the summary bitwise the same)."""
+strikes; a periodic sequence costs nothing (that switching it on observes the rollout without
+changing it: tests/test_track.py)."""
 from __future__ import annotations
-
-import dataclasses
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jaxgait import config as jconfig
-from jaxgait import evaluate as jeval
 from jaxgait.params import DRIFT_SCALES, CostParams
 
 
@@ -55,18 +52,8 @@ def test_drift_counts_consecutive_strikes_after_the_skipped_ones():
     assert _run(periodic, strikes, 0)[0] == 0.0
 
 
-def test_drift_term_observes_the_rollout_without_changing_it():
-    # the paper's quick preset: the drift bookkeeping is the simulator's, whatever the controller,
-    # and this controller compiles in half the time of the reflexes
-    base = jconfig.build_config(preset="quick", overrides={"t_final": 0.15})
-    sims = [jeval.build_simulator(dataclasses.replace(base, cost=dataclasses.replace(base.cost, lam_drift=lam)))
-            for lam in (0.0, 1.0)]
-    g = jnp.asarray(base.default_genome(), jnp.float32)[None]
-    a, b = (s.evaluate(g) for s in sims)
-    for f in dataclasses.fields(a):
-        if f.name in ("trajectory", "drift"):
-            continue
-        np.testing.assert_array_equal(np.asarray(getattr(a, f.name)), np.asarray(getattr(b, f.name)), f.name)
+# That switching the term on observes the rollout without changing it is tested together with
+# the tracking term's, in one pair of rollouts (tests/test_track.py).
 
 
 @pytest.mark.parametrize("table, needle", [({"lam_drift": -1.0}, "lam_drift"),

@@ -1,0 +1,100 @@
+"""The joint-angle tracking term (CostParams.lam_track): each leg's phase restarts at its own
+heel strike; the rollout's integral equals the data error recomputed from the recorded joint
+angles with numpy (the data's angles interpolated at t / T_data and 0.5 + t / T_data before the
+first strike, where the initial posture is the data's and the error is 0); and switching it on,
+with the drift term (CostParams.lam_drift, tests/test_drift.py), observes the rollout without
+changing it (every other field of the summary bitwise the same)."""
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxgait import body
+from jaxgait import config as jconfig
+from jaxgait import evaluate as jeval
+from jaxgait.params import CostParams
+
+
+def test_each_legs_phase_restarts_at_its_heel_strike():
+    from jaxgait.simulation import _track_update
+
+    T, dt = 1.0, 0.01
+    x = np.linspace(0.0, 1.0, 11)
+    ref = np.zeros((11, 9), np.float32)
+    ref[:, 0] = np.sin(2 * np.pi * x)                 # a periodic hip reference; knee, ankle 0
+    r = lambda ph: np.interp(ph, x, ref[:, 0])
+    St = type("St", (), {"costp": CostParams(lam_track=1.0, track_weights=(2.0, 0.0, 0.0)),
+                         "stride_time": T, "dt": dt})   # the Statics fields _track_update reads
+
+    class S:                                           # the SimState fields it reads
+        pass
+    s = S()
+    tables = type("Tb", (), {"ref": jnp.asarray(ref)})()
+    thetas = jnp.zeros((2, 3), jnp.float32).at[:, 0].set(0.1)
+
+    def update(t, track, strike):
+        s.t, s.track = jnp.asarray(t, jnp.float32), jnp.asarray(track, jnp.float32)
+        return np.asarray(_track_update(St, s, jnp.asarray(strike), thetas, tables)["track"])
+
+    out = update(0.30, [0.0, -0.5, 0.0], [False, True])
+    # phases 0.3 (right) and 0.8 (left), weight 2 on the hip; then the left leg struck at t + dt
+    want = dt * 2.0 * ((0.1 - r(0.3)) ** 2 + (0.1 - r(0.8)) ** 2)
+    np.testing.assert_allclose(out, [0.0, 0.31, want], rtol=1e-5)
+    out2 = update(0.31, out, [False, False])
+    # the left leg's phase is 0 again, the right one's 0.31
+    np.testing.assert_allclose(out2[2] - out[2], dt * 2.0 * ((0.1 - r(0.31)) ** 2 + (0.1 - r(0.0)) ** 2),
+                               rtol=1e-4)
+    # a leg that has not struck for more than T_data is held at the cycle's end (the data's
+    # heel-strike posture), not wrapped into the next cycle (phase 1.7 would read r(0.7))
+    out3 = update(1.7, [0.0, 1.7, 0.0], [False, False])
+    np.testing.assert_allclose(out3[2], dt * 2.0 * ((0.1 - r(1.0)) ** 2 + (0.1 - r(0.0)) ** 2), rtol=1e-5)
+
+
+def test_track_term_integrates_the_data_error_and_observes_the_rollout():
+    # the paper's quick preset (the bookkeeping is the simulator's, whatever the controller, and
+    # this one compiles fast); 0.1 s, every step recorded, no heel strike yet
+    base = jconfig.build_config(preset="quick", overrides={"t_final": 0.1, "sim": {"decimation": 1}})
+    w = (1.0, 2.0, 3.0)
+    sims = [jeval.build_simulator(dataclasses.replace(base, cost=dataclasses.replace(
+        base.cost, lam_track=lam, track_weights=w, lam_drift=lam))) for lam in (0.0, 1.0)]
+    g = jnp.asarray(base.default_genome(), jnp.float32)[None]
+    a, b = (s.evaluate(g, record=True) for s in sims)
+    for f in dataclasses.fields(a):
+        if f.name in ("trajectory", "track_sq", "drift"):
+            continue
+        np.testing.assert_array_equal(np.asarray(getattr(a, f.name)), np.asarray(getattr(b, f.name)), f.name)
+    assert float(a.track_sq[0]) == 0.0 and int(np.asarray(b.heel_strikes).sum()) == 0
+    tr = b.trajectory
+    t = np.asarray(tr["time"][0], np.float64)                  # t_1 .. t_N (states after each step)
+    q = np.asarray(tr["qpos"][0], np.float64)
+    gait = sims[1].gait
+    T = float(gait.stride_time)
+    x = np.asarray(gait.pct, np.float64) / 100.0
+    err = np.zeros(len(t))
+    for leg, (dofs, phi0) in enumerate(zip(body.LEG_DOFS, (0.0, 0.5))):
+        ph = np.clip(t / T + phi0, 0.0, 1.0)
+        for j in range(3):
+            ref = np.interp(ph, x, np.asarray(gait.angles[:, j], np.float64))
+            err += w[j] * (q[:, dofs[j]] - ref) ** 2
+    dt = base.sim.dt
+    # the rectangle rule over each step's start: the first step's error is 0 (the data's posture)
+    want = dt * err[:-1].sum() / t[-1]
+    assert want > 0
+    # (to float32 round-off: the error at each step's end instead differs by 6e-3 here)
+    np.testing.assert_allclose(float(b.track_sq[0]), want, rtol=1e-4)
+    np.testing.assert_allclose(float(sims[1].cost_params.lam_track), 1.0)
+
+
+def test_track_weights_from_toml_and_bad_settings_refused():
+    cfg = jconfig.build_config(overrides={"cost": {"lam_track": 5, "track_weights": [0, 0, 1]}})
+    assert cfg.cost.lam_track == 5.0 and cfg.cost.track_weights == (0.0, 0.0, 1.0)
+    assert jconfig.TrainConfig.from_dict(cfg.to_dict()).cost == cfg.cost
+    for table, needle in (({"lam_track": -1.0}, "lam_track"),
+                          ({"track_weights": [1.0, 2.0]}, "track_weights"),
+                          ({"track_weights": [1.0, -1.0, 0.0]}, "track_weights"),
+                          ({"track_weights": "ankle"}, "track_weights")):
+        with pytest.raises(jconfig.ConfigError, match=needle):
+            jconfig.build_config(overrides={"cost": table})
