@@ -4,7 +4,7 @@
 # (S: reflex_gpu_3v_stride.toml, G: reflex_gpu_3v_stride_grf.toml), each under LIMIT; a run
 # cut off leaves its checkpoint in runs/3v_NAME, and a second call resumes it (--resume, up
 # to GENERATIONS). A finished run is then re-simulated on the host's CPU cores (JAX on the
-# CPU): the seven runs of issue 10 §5 (experiments/robustness.sh's), each --replicas 8, all
+# CPU): the seven runs of issue 10 §5 (experiments/robustness_runs.txt), each --replicas 8, all
 # fourteen at once, one core each.
 # Usage: bash experiments/gpu_3v.sh OUT [LIMIT (s)] [GENERATIONS]
 # OUT gets gpu.txt, log.txt and runs.tgz (runs/3v_S, runs/3v_G: checkpoint, cost history,
@@ -29,17 +29,9 @@ evaluate() {  # evaluate NAME CORE0: the seven 30 s runs, one core each from COR
   while read -r name args; do
     JAX_PLATFORMS=cpu taskset -c "$((c + k))" \
       python -m jaxgait.evaluate "$d" --seconds 30 --replicas 8 $args \
-      > "$d/evaluate_$name.json" 2> "$d/evaluate_$name.err" &
+      < /dev/null > "$d/evaluate_$name.json" 2> "$d/evaluate_$name.err" &
     k=$((k + 1))
-  done <<'RUNS'
-30s
-30s_speed+10 --init-speed-factor 1.1
-30s_speed-10 --init-speed-factor 0.9
-30s_pitch+0.05 --init-dpitch 0.05
-30s_pitch-0.05 --init-dpitch -0.05
-30s_push50N --push=50,5.0,0.2
-30s_push-50N --push=-50,5.0,0.2
-RUNS
+  done < "$(dirname "$0")/robustness_runs.txt"
   wait
   echo "== evaluate $1 done in $SECONDS s" >> "$log"
 }

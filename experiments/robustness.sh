@@ -11,12 +11,7 @@ k=${REPLICAS:-0}
 suffix=""; extra=()
 if [ "$k" != 0 ]; then suffix="_r$k"; extra=(--replicas "$k"); fi
 ev() { name=$1$suffix; shift; python -m jaxgait.evaluate "$d" --seconds 30 "${extra[@]}" "$@" > "$d/evaluate_$name.json" 2> "$d/evaluate_$name.err"; echo "$name rc=$?"; }
-ev 30s
-ev 30s_speed+10 --init-speed-factor 1.1
-ev 30s_speed-10 --init-speed-factor 0.9
-ev 30s_pitch+0.05 --init-dpitch 0.05
-ev 30s_pitch-0.05 --init-dpitch -0.05
-ev 30s_push50N --push=50,5.0,0.2
-ev 30s_push-50N --push=-50,5.0,0.2
+# the seven runs of the test, one "NAME EVALUATE_ARGS..." per line (shared with gpu_3v.sh)
+while read -r name args; do ev "$name" $args < /dev/null; done < "$(dirname "$0")/robustness_runs.txt"
 [ "$k" != 0 ] && exit 0
 python -m jaxgait.evaluate "$d" --seconds 6 --animate --frame 3.0 --out-dir "$d/anim" > /dev/null 2> "$d/anim.err"; echo "anim rc=$?"
