@@ -13,6 +13,9 @@
       + λ_θ mean_t Σ_legs Σ_j w_j (θ_j - θ̄_j(φ_leg))²
                                 (joint-angle tracking of the data, each leg's phase from its
                                 last heel strike; 0 in every preset)
+      + λ_u mean_t (1/18) Σ_legs Σ_m (1 - on_m(φ_leg)) a_m
+                                (activation outside Perry 1992's EMG on-bursts, at the
+                                tracking term's phase; 0 in every preset)
 
 with l_dist = v_data t_f. y_o^u and y_o^d are taken relative to the initial trunk COM height.
 The barrier is a time average ([not in paper]: the paper does not say whether it is taken at t_f;
@@ -57,6 +60,8 @@ def cost(summary: Summary, l_dist, cp: CostParams = CostParams()):
         c = c + cp.lam_drift * summary.drift
     if cp.lam_track:
         c = c + cp.lam_track * summary.track_sq
+    if cp.lam_emg:
+        c = c + cp.lam_emg * summary.emg_off
     bad = ~jnp.isfinite(c) | summary.diverged
     return jnp.where(bad, WORST_COST, jnp.minimum(c, WORST_COST))
 

@@ -610,12 +610,22 @@ class CostParams:
     lam_track: float = 0.0
     #: w_j of the tracking term: hip, knee, ankle.
     track_weights: tuple = (1.0, 1.0, 1.0)
+    #: [not in paper, not in SCONE's objective] EMG timing: activation outside the EMG on-bursts
+    #: of Perry 1992 (data/emg_perry1992.csv, the timing that the EMG agreement of issue 10 §4
+    #: scores; docs/results.md §0.32 shows searches without it leaving HAM, HFL and BFSH on
+    #: through stance and TA on all cycle):
+    #: + λ_u mean_t (1/18) Σ_legs Σ_m (1 - on_m(φ_leg(t))) a_m(t)
+    #: with on_m Perry's on/off mask of muscle m (linearly interpolated between the 1 % points
+    #: of the cycle) and φ_leg the tracking term's phase of each leg (from its own last heel
+    #: strike). 0 when every muscle is silent outside its bursts; a muscle at a = 1 all cycle
+    #: adds its off-share (1 - the EMG's on-share). 0 (off) in every preset.
+    lam_emg: float = 0.0
 
     def check(self) -> "CostParams":
         """Self, or a ValueError (one line) naming the first weight or constant out of range:
         every weight λ ≥ 0, α and the torque scale > 0, y_o^d < y_o^u, 0 < stride_min < stride_max."""
         for name in ("lam1", "lam2", "lam_fall", "lam_reserve", "lam_speed", "lam_effort",
-                     "lam_grf", "lam_limit", "lam_stride", "lam_drift", "lam_track"):
+                     "lam_grf", "lam_limit", "lam_stride", "lam_drift", "lam_track", "lam_emg"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"cost.{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.stride_min < self.stride_max:

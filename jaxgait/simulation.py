@@ -79,7 +79,8 @@ class SimState:
     pen_sum: jax.Array     # (3,)  ∫ dt of: mean a³, Σ_feet GRF excess², Σ (τ_limit/100)²
     z_strike: jax.Array    # (Z,)  stride state at the last right heel strike (Z = 0: drift term off)
     drift: jax.Array       # (2,)  Σ |W Δz|² over the strides counted, and their number
-    track: jax.Array       # (3,)  t_HS right, t_HS left (s), ∫ tracking error dt (0,: term off)
+    track: jax.Array       # (4,)  t_HS right, t_HS left (s), ∫ tracking error dt, ∫ EMG-off
+                           #       activation dt ((0,): both terms off; CostParams.lam_track, lam_emg)
     alive: jax.Array       # bool
     fallen: jax.Array      # bool
     diverged: jax.Array    # bool
@@ -344,18 +345,26 @@ def _drift_update(st: Statics, state: SimState, strike_r, qpos, qvel) -> dict:
 
 
 def _track_update(st: Statics, state: SimState, strike, thetas, tables: Tables) -> dict:
-    """``track`` after a step (CostParams.lam_track): ∫ += dt Σ_legs Σ_j w_j (θ_j - θ̄_j(φ_leg))²
-    at the step's start, φ_leg = clip((t - t_HS,leg) / T_data, 0, 1); then each leg's t_HS
-    becomes t + dt at its heel strike. Nothing (the field unchanged, shape (0,)) when off."""
-    if not st.costp.lam_track:
+    """``track`` after a step (CostParams.lam_track, lam_emg), at the step's start with
+    φ_leg = clip((t - t_HS,leg) / T_data, 0, 1):
+    ∫track += dt Σ_legs Σ_j w_j (θ_j - θ̄_j(φ_leg))² and ∫emg += dt (1/18) Σ_legs Σ_m
+    off_m(φ_leg) a_m (each 0 while its λ is 0); then each leg's t_HS becomes t + dt at its
+    heel strike. Nothing (the field unchanged, shape (0,)) when both terms are off."""
+    cp = st.costp
+    if not (cp.lam_track or cp.lam_emg):
         return {}
     t_hs = state.track[:2]
     phase = jnp.clip((state.t - t_hs) / st.stride_time, 0.0, 1.0)          # (2,)
-    ref = sample_profile(tables.ref, phase)[:, :3]                           # (2, 3)
-    w = jnp.asarray(st.costp.track_weights, thetas.dtype)
-    err = jnp.sum(w * (thetas - ref) ** 2)
+    zero = jnp.zeros((), thetas.dtype)
+    err = zero
+    if cp.lam_track:
+        ref = sample_profile(tables.ref, phase)[:, :3]                       # (2, 3)
+        err = jnp.sum(jnp.asarray(cp.track_weights, thetas.dtype) * (thetas - ref) ** 2)
+    off = zero
+    if cp.lam_emg:
+        off = jnp.mean(sample_profile(tables.emg_off, phase) * state.act)    # (2, 9) -> ()
     t_hs = jnp.where(strike, state.t + st.dt, t_hs)
-    return {"track": jnp.concatenate([t_hs, state.track[2:] + st.dt * err])}
+    return {"track": jnp.concatenate([t_hs, state.track[2:] + st.dt * jnp.stack([err, off])])}
 
 
 def _account(st: Statics, old: SimState, new: SimState, grf, h):
@@ -552,8 +561,8 @@ def initial_state(st: Statics, params: dict, tables: Tables, q0_legs, qd0_legs, 
         y_max=com[1], barrier_sum=zero, tau_sq=jnp.zeros(2, dtype), pen_sum=jnp.zeros(3, dtype),
         z_strike=jnp.zeros(len(DRIFT_SCALES) if st.costp.lam_drift else 0, dtype),
         drift=jnp.zeros(2, dtype),
-        track=(jnp.array([0.0, -0.5 * st.stride_time, 0.0], dtype) if st.costp.lam_track
-               else jnp.zeros(0, dtype)),
+        track=(jnp.array([0.0, -0.5 * st.stride_time, 0.0, 0.0], dtype)
+               if st.costp.lam_track or st.costp.lam_emg else jnp.zeros(0, dtype)),
         alive=jnp.array(True), fallen=jnp.array(False), diverged=jnp.array(False),
         fall_time=jnp.asarray(st.sp.t_final, dtype),
     )
@@ -576,6 +585,15 @@ def initial_state(st: Statics, params: dict, tables: Tables, q0_legs, qd0_legs, 
 # ------------------------------------------------------------------------------------------
 # Rollout
 # ------------------------------------------------------------------------------------------
+
+def _emg_off_table(dtype, path=None):
+    """Tables.emg_off (101, 9): 1 - Perry 1992's EMG on/off mask (the embedded
+    data/emg_perry1992.csv, or ``path``) at 0, 1, .., 100 % of the cycle (CostParams.lam_emg)."""
+    from .gaitdata import emg_on_mask, load_emg_timing
+
+    on = emg_on_mask(load_emg_timing(path), np.arange(101.0))                # (9, 101)
+    return jnp.asarray(1.0 - on.T.astype(np.float64), dtype)
+
 
 def _summarize(st: Statics, state: SimState, trajectory) -> Summary:
     com = body.trunk_com(st.geom, state.qpos, st.hip_height)
@@ -604,6 +622,7 @@ def _summarize(st: Statics, state: SimState, trajectory) -> Summary:
         grf_excess=state.pen_sum[1] / t_run, limit_sq=state.pen_sum[2] / t_run,
         drift=state.drift[0] / jnp.maximum(state.drift[1], 1.0),
         track_sq=state.track[2] / t_run if st.costp.lam_track else jnp.zeros_like(t_run),
+        emg_off=state.track[3] / t_run if st.costp.lam_emg else jnp.zeros_like(t_run),
         trajectory=trajectory,
     )
 
@@ -777,7 +796,8 @@ class Simulator:
         #: (T, 9) a_ff and (T, 9) the right leg's data: angles, velocities (rad, rad/s), moments (N·m).
         self.tables = Tables(
             profile=jnp.asarray(self.feedforward, dtype),
-            ref=jnp.asarray(np.concatenate([legs.angles[0], legs.velocities[0], legs.torques[0]], axis=1), dtype))
+            ref=jnp.asarray(np.concatenate([legs.angles[0], legs.velocities[0], legs.torques[0]], axis=1), dtype),
+            emg_off=_emg_off_table(dtype) if cost_params.lam_emg else None)
         self._q0 = jnp.asarray(np.stack([legs.angles[0, 0], legs.angles[0, half]]), dtype)
         self._qd0 = jnp.asarray(np.stack([legs.velocities[0, 0], legs.velocities[0, half]]), dtype)
         #: Genome length: the controller's genes (ControllerSpec.layout).

@@ -35,6 +35,8 @@ class Summary:
                          0 when the term is off or no stride was counted).
       track_sq:     ()   time mean of Σ_legs Σ_j w_j (θ_j - θ̄_j(φ_leg))², the joint-angle
                          tracking error against the data (CostParams.lam_track; 0 when off).
+      emg_off:      ()   time mean of (1/18) Σ_legs Σ_m off_m(φ_leg) a_m, the activation
+                         outside Perry's EMG bursts (CostParams.lam_emg; 0 when off).
       trajectory:   dict of decimated arrays (time, qpos, act, grf, ...) or None.
     """
 
@@ -57,4 +59,5 @@ class Summary:
     limit_sq: jax.Array
     drift: jax.Array | float = 0.0
     track_sq: jax.Array | float = 0.0
+    emg_off: jax.Array | float = 0.0
     trajectory: dict | None = field(default=None)

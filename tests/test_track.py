@@ -1,7 +1,9 @@
-"""The joint-angle tracking term (CostParams.lam_track): each leg's phase restarts at its own
-heel strike; the rollout's integral equals the data error recomputed from the recorded joint
-angles with numpy (the data's angles interpolated at t / T_data and 0.5 + t / T_data before the
-first strike, where the initial posture is the data's and the error is 0); and switching it on,
+"""The joint-angle tracking term (CostParams.lam_track) and the EMG-timing term (lam_emg), which
+share each leg's phase: it restarts at the leg's own heel strike; the rollout's integrals equal
+the data error recomputed from the recorded joint angles with numpy (the data's angles
+interpolated at t / T_data and 0.5 + t / T_data before the first strike, where the initial
+posture is the data's and the error is 0) and the activation outside Perry's EMG bursts
+recomputed from the recorded activations and data/emg_perry1992.csv; and switching them on,
 with the drift term (CostParams.lam_drift, tests/test_drift.py), observes the rollout without
 changing it (every other field of the summary bitwise the same)."""
 from __future__ import annotations
@@ -39,18 +41,50 @@ def test_each_legs_phase_restarts_at_its_heel_strike():
         s.t, s.track = jnp.asarray(t, jnp.float32), jnp.asarray(track, jnp.float32)
         return np.asarray(_track_update(St, s, jnp.asarray(strike), thetas, tables)["track"])
 
-    out = update(0.30, [0.0, -0.5, 0.0], [False, True])
-    # phases 0.3 (right) and 0.8 (left), weight 2 on the hip; then the left leg struck at t + dt
+    out = update(0.30, [0.0, -0.5, 0.0, 0.0], [False, True])
+    # phases 0.3 (right) and 0.8 (left), weight 2 on the hip; then the left leg struck at t + dt;
+    # the EMG term is off, so its integral stays 0
     want = dt * 2.0 * ((0.1 - r(0.3)) ** 2 + (0.1 - r(0.8)) ** 2)
-    np.testing.assert_allclose(out, [0.0, 0.31, want], rtol=1e-5)
+    np.testing.assert_allclose(out, [0.0, 0.31, want, 0.0], rtol=1e-5)
     out2 = update(0.31, out, [False, False])
     # the left leg's phase is 0 again, the right one's 0.31
     np.testing.assert_allclose(out2[2] - out[2], dt * 2.0 * ((0.1 - r(0.31)) ** 2 + (0.1 - r(0.0)) ** 2),
                                rtol=1e-4)
     # a leg that has not struck for more than T_data is held at the cycle's end (the data's
     # heel-strike posture), not wrapped into the next cycle (phase 1.7 would read r(0.7))
-    out3 = update(1.7, [0.0, 1.7, 0.0], [False, False])
+    out3 = update(1.7, [0.0, 1.7, 0.0, 0.0], [False, False])
     np.testing.assert_allclose(out3[2], dt * 2.0 * ((0.1 - r(1.0)) ** 2 + (0.1 - r(0.0)) ** 2), rtol=1e-5)
+
+
+def test_emg_term_weighs_each_legs_activation_by_the_off_mask_at_its_own_phase():
+    from jaxgait.simulation import _track_update
+
+    T, dt = 1.0, 0.01
+    off = np.ones((101, 9), np.float32)
+    off[:61, 0] = 0.0                       # muscle 0 on over 0..60 % (off from 61 %)
+    off[:, 1] = 0.0                         # muscle 1 on all cycle; muscles 2..8 never on
+    act = np.full((2, 9), 0.2, np.float32)
+    act[:, 0] = (0.5, 0.9)
+    St = type("St", (), {"costp": CostParams(lam_emg=1.0), "stride_time": T, "dt": dt})
+    s = type("S", (), {})()
+    tables = type("Tb", (), {"emg_off": jnp.asarray(off)})()
+    s.act = jnp.asarray(act)
+
+    def update(t, track, strike):
+        s.t, s.track = jnp.asarray(t, jnp.float32), jnp.asarray(track, jnp.float32)
+        return np.asarray(_track_update(St, s, jnp.asarray(strike), jnp.zeros((2, 3)), tables)["track"])
+
+    # right leg at 30 % (muscle 0 on), left leg at 80 % (muscle 0 off): 7 silent-phase muscles
+    # per leg at 0.2, plus the left leg's muscle 0 at 0.9; the tracking integral stays 0
+    out = update(0.30, [0.0, -0.5, 0.0, 0.0], [True, False])
+    np.testing.assert_allclose(out, [0.31, -0.5, 0.0, dt * (2 * 7 * 0.2 + 0.9) / 18], rtol=1e-5)
+    # between grid points the mask is interpolated: at 60.5 % (right) muscle 0 is half off;
+    # the left leg, struck at 0.3 s, is at 30.5 % (on)
+    out = update(0.605, [0.0, 0.3, 0.0, 0.0], [False, False])
+    np.testing.assert_allclose(out[3], dt * (2 * 7 * 0.2 + 0.5 * 0.5) / 18, rtol=1e-4)
+    # a leg held at the cycle's end (phase clipped to 1 = 100 %) reads the mask at heel strike
+    out = update(1.7, [0.0, 0.3, 0.0, 0.0], [False, False])
+    np.testing.assert_allclose(out[3], dt * (2 * 7 * 0.2) / 18, rtol=1e-5)
 
 
 def test_track_term_integrates_the_data_error_and_observes_the_rollout():
@@ -59,14 +93,15 @@ def test_track_term_integrates_the_data_error_and_observes_the_rollout():
     base = jconfig.build_config(preset="quick", overrides={"t_final": 0.1, "sim": {"decimation": 1}})
     w = (1.0, 2.0, 3.0)
     sims = [jeval.build_simulator(dataclasses.replace(base, cost=dataclasses.replace(
-        base.cost, lam_track=lam, track_weights=w, lam_drift=lam))) for lam in (0.0, 1.0)]
+        base.cost, lam_track=lam, track_weights=w, lam_drift=lam, lam_emg=lam))) for lam in (0.0, 1.0)]
     g = jnp.asarray(base.default_genome(), jnp.float32)[None]
     a, b = (s.evaluate(g, record=True) for s in sims)
     for f in dataclasses.fields(a):
-        if f.name in ("trajectory", "track_sq", "drift"):
+        if f.name in ("trajectory", "track_sq", "drift", "emg_off"):
             continue
         np.testing.assert_array_equal(np.asarray(getattr(a, f.name)), np.asarray(getattr(b, f.name)), f.name)
-    assert float(a.track_sq[0]) == 0.0 and int(np.asarray(b.heel_strikes).sum()) == 0
+    assert float(a.track_sq[0]) == 0.0 == float(a.emg_off[0])
+    assert int(np.asarray(b.heel_strikes).sum()) == 0
     tr = b.trajectory
     t = np.asarray(tr["time"][0], np.float64)                  # t_1 .. t_N (states after each step)
     q = np.asarray(tr["qpos"][0], np.float64)
@@ -86,13 +121,37 @@ def test_track_term_integrates_the_data_error_and_observes_the_rollout():
     # (to float32 round-off: the error at each step's end instead differs by 6e-3 here)
     np.testing.assert_allclose(float(b.track_sq[0]), want, rtol=1e-4)
     np.testing.assert_allclose(float(sims[1].cost_params.lam_track), 1.0)
+    # the EMG term: activations at each step's start (the initial state's, then the recorded
+    # ones) weighed by 1 - Perry's on/off mask at each leg's phase, linearly interpolated
+    from jaxgait.gaitdata import load_emg_timing
+    from jaxgait.simulation import initial_state
+
+    sim = sims[1]
+    s0 = initial_state(sim.statics, sim.spec.param_dict(g[0]), sim.tables, sim._q0, sim._qd0,
+                       jnp.asarray(gait.speed, jnp.float32))
+    act = np.concatenate([np.asarray(s0.act, np.float64)[None], np.asarray(tr["act"][0], np.float64)[:-1]])
+    t0 = np.concatenate([[0.0], t[:-1]])
+    timing = load_emg_timing()
+    grid = np.arange(101.0)
+    total = 0.0
+    for leg, phi0 in enumerate((0.0, 0.5)):
+        pct = 100.0 * np.clip(t0 / T + phi0, 0.0, 1.0)
+        for m, name in enumerate(timing):
+            on = np.zeros(101)
+            for lo, hi in timing[name]:
+                on[(grid >= lo) & (grid <= hi)] = 1.0
+            total += np.sum((1.0 - np.interp(pct, grid, on)) * act[:, leg, m])
+    want_emg = dt * total / 18 / t[-1]
+    assert want_emg > 0
+    np.testing.assert_allclose(float(b.emg_off[0]), want_emg, rtol=1e-4)
 
 
 def test_track_weights_from_toml_and_bad_settings_refused():
     cfg = jconfig.build_config(overrides={"cost": {"lam_track": 5, "track_weights": [0, 0, 1]}})
     assert cfg.cost.lam_track == 5.0 and cfg.cost.track_weights == (0.0, 0.0, 1.0)
     assert jconfig.TrainConfig.from_dict(cfg.to_dict()).cost == cfg.cost
-    for table, needle in (({"lam_track": -1.0}, "lam_track"),
+    assert jconfig.build_config(overrides={"cost": {"lam_emg": 2}}).cost.lam_emg == 2.0
+    for table, needle in (({"lam_track": -1.0}, "lam_track"), ({"lam_emg": -1.0}, "lam_emg"),
                           ({"track_weights": [1.0, 2.0]}, "track_weights"),
                           ({"track_weights": [1.0, -1.0, 0.0]}, "track_weights"),
                           ({"track_weights": "ankle"}, "track_weights")):

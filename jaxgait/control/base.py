@@ -71,10 +71,13 @@ class Tables:
 
     profile: (T, 9) the feed-forward activation a_ff of the right leg ([KJ] §2.3).
     ref:     (T, 9) the data's right-leg joint angles (rad), velocities (rad/s), moments (N·m).
+    emg_off: (101, 9) 1 - the EMG on/off mask of each muscle at 0, 1, .., 100 % of the cycle
+             (Perry 1992; CostParams.lam_emg), or None where no term reads it.
     """
 
     profile: jax.Array
     ref: jax.Array
+    emg_off: jax.Array | None = None
 
 
 @jax.tree_util.register_dataclass
