@@ -21,6 +21,67 @@ TINY_TRAIN = ["--preset", "quick", "--population", "4", "--generations", "2", "-
               "--seed", "3", "--no-progress"]
 
 
+#: TrainConfig tables the simulator does not read (TrainConfig.to_dict's nested layout): the
+#: search (seed, generations, population, ...), its refinement and selection, the stages still
+#: to come and the run's bookkeeping (out, progress, devices; its gait data file is keyed apart).
+SEARCH_ONLY = {"search", "refine", "selection", "stages", "stage", "run"}
+
+
+def train_memos(jtrain):
+    """Stand-ins for ``jaxgait.train``'s ``build_simulator`` and ``compiled_generation`` that let
+    the train runs of one test process share what does not depend on the run:
+    ``{"build_simulator": ..., "compiled_generation": ...}`` (set them as attributes of
+    ``jtrain``) and the dict of the simulators built (one per simulation config).
+
+    * ``build_simulator`` is memoised on the whole config but :data:`SEARCH_ONLY` (and on the gait
+      data file), so the recorded best/paper rollout compiles once. A run whose config differs in
+      anything the simulator reads (a resume that rebuilt another config, a --config that
+      changes the body or the controller) still gets its own simulator; calls with keywords
+      (the selection's simulators of another horizon) are not memoised.
+    * ``compiled_generation`` (ask -> the simulator's batched cost -> tell, compiled ahead of
+      time) is memoised per simulator of the above (on one device: ``train.run_ga``'s cost is
+      then ``partial(sim._cost_impl, ...)``), cost options, GA parameters and state layout, so
+      it is not traced again (3-4 s) for each run. The executable is a pure function of the GA
+      state (what makes a resume bit-identical), and a later run would load the very same
+      executable from the session's compilation cache; one called with a state of another
+      layout raises, so a wrong reuse cannot pass silently. A sharded cost (several devices)
+      is compiled by the real function every time. A run that reuses a program reports the
+      first run's compile time in its timing line.
+    """
+    import json
+
+    import jax
+
+    real_build, real_compiled = jtrain.build_simulator, jtrain.compiled_generation
+    sims, programs = {}, {}
+
+    def build_simulator(cfg, gait=None, **kw):
+        if kw or (gait is not None and cfg.run.data is None):
+            return real_build(cfg, gait, **kw)
+        key = json.dumps([{k: v for k, v in cfg.to_dict().items() if k not in SEARCH_ONLY},
+                          cfg.run.data], sort_keys=True, default=str)
+        if key not in sims:
+            sims[key] = real_build(cfg, gait)
+        return sims[key]
+
+    def compiled_generation(state, evaluate_fn, params, optimizer="ga"):
+        sim = getattr(getattr(evaluate_fn, "func", None), "__self__", None)
+        if not any(sim is s for s in sims.values()) or evaluate_fn.args:
+            return real_compiled(state, evaluate_fn, params, optimizer)
+        try:
+            hash(params)
+        except TypeError:
+            return real_compiled(state, evaluate_fn, params, optimizer)
+        layout = [str(jax.typeof(x)) for x in jax.tree_util.tree_leaves(state)]
+        key = (id(sim), evaluate_fn.func.__name__, tuple(sorted(evaluate_fn.keywords.items())),
+               params, optimizer, str(jax.tree_util.tree_structure(state)), tuple(layout))
+        if key not in programs:
+            programs[key] = real_compiled(state, evaluate_fn, params, optimizer)
+        return programs[key]
+
+    return {"build_simulator": build_simulator, "compiled_generation": compiled_generation}, sims
+
+
 def snapshot(root):
     """{relative path: (size, mtime_ns)} of everything under root (dirs included)."""
     out = {}

@@ -11,6 +11,7 @@ chaotic, so for the falling one only the fall's window is checked).
 """
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -24,12 +25,19 @@ from jaxgait.evaluate import build_simulator
 REF = json.loads((Path(__file__).parent / "data" / "regression_8659b85.json").read_text())
 
 
+@functools.lru_cache(maxsize=None)
+def _simulator(config_json: str, t_final: float):
+    """One Simulator per saved config and horizon: the paper's s and the quick run's best share
+    theirs, so their recorded rollout is traced and compiled once (genomes are its argument)."""
+    return build_simulator(TrainConfig.from_dict(json.loads(config_json)), None, t_final=t_final)
+
+
 @pytest.mark.parametrize("name", sorted(REF))
 def test_rollout_unchanged_by_refactor(name):
     r = REF[name]
     cfg = TrainConfig.from_dict(r["config"])
     assert cfg.muscles == "kimjo"
-    sim = build_simulator(cfg, None, t_final=r["t_final"])
+    sim = _simulator(json.dumps(r["config"], sort_keys=True), r["t_final"])
     s = sim.evaluate(jnp.asarray([r["genome"]], jnp.float32), record=True)
     q = np.asarray(s.trajectory["qpos"][0])
     np.testing.assert_allclose(np.asarray(s.trajectory["time"][0, [39, 99]]), r["t_frames"], atol=1e-6)

@@ -22,7 +22,8 @@ SCRIPT = textwrap.dedent(r"""
     from jaxgait import ga
     from jaxgait.config import build_config
     from jaxgait.evaluate import build_simulator
-    from jaxgait.sharding import shard_evaluate, padded_size
+    from jax.sharding import NamedSharding, PartitionSpec
+    from jaxgait.sharding import population_mesh, shard_evaluate, padded_size
     assert len(jax.devices()) == 4, jax.devices()
     # the paper's controller (9 genes s), whose rollout compiles fastest of the presets
     sim = build_simulator(build_config(preset="quick"), None, t_final=0.05)
@@ -36,6 +37,11 @@ SCRIPT = textwrap.dedent(r"""
         for n in (1, 4):
             fn = shard_evaluate(costs[name], n)
             st = ga.init(jax.random.PRNGKey(3), params)
+            if n > 1:
+                # start where a generation leaves the state (replicated over the mesh): both
+                # generations then run one compiled program (a start on one device compiles the
+                # same generation a second time, for its other input placement)
+                st = jax.device_put(st, NamedSharding(population_mesh(n), PartitionSpec()))
             for _ in range(2):
                 st = ga.generation_step(st, fn, params)
             out[label][n] = {"fitness": np.asarray(st.fitness).tolist(),
@@ -95,23 +101,36 @@ def test_checkpoint_from_4_devices_resumes_on_1(tmp_path):
     # program instead of three): the first on all 4, its resume and the uninterrupted run on one
     # of them (--devices 1), so the two 1-device runs are the same XLA program. Each run's
     # result.json is read back between the runs, so that the resume finds what the 4-device run
-    # left on disk, not anything in memory.
+    # left on disk, not anything in memory. The runs differ in search settings only (their
+    # generations, devices and directories), so they share one Simulator and its programs, as
+    # tests/test_train_cli.py's runs do (``_util.train_memos``): the recorded rollout (the
+    # result's re-simulation) is traced and compiled once, and so is the 1-device generation
+    # that the resume and the uninterrupted run both run; the 4-device generation is the real
+    # compile. Neither holds state of a run, and a run whose config the simulator reads
+    # differently (a resume that rebuilt another config) would get its own.
     train = textwrap.dedent("""
         import json, sys
         from pathlib import Path
-        from jaxgait.train import main
+        sys.path.insert(0, sys.argv[2])                 # tests/, for _util
+        from _util import train_memos
+        from jaxgait import train
+        patches, sims = train_memos(train)
+        for name, fn in patches.items():
+            setattr(train, name, fn)
         devices = []
         for argv in json.loads(sys.argv[1]):
-            assert main(argv) == 0, argv
+            assert train.main(argv) == 0, argv
             out = Path(argv[argv.index("--out") + 1])
             devices.append(json.loads((out / "result.json").read_text())["devices"])
-        print(json.dumps(devices))
+        print(json.dumps([devices, len(sims)]))
     """)
     runs = [[*common, "--generations", "1", "--out", str(a), "--devices", "4"],
             ["--resume", "--generations", "2", "--out", str(a), "--devices", "1", "--no-progress"],
             [*common, "--generations", "2", "--out", str(b), "--devices", "1"]]
-    devices = json.loads(_run(train, json.dumps(runs)).strip().splitlines()[-1])
+    tests_dir = os.path.dirname(os.path.abspath(__file__))
+    devices, n_sims = json.loads(_run(train, json.dumps(runs), tests_dir).strip().splitlines()[-1])
     assert devices == [4, 1, 1]
+    assert n_sims == 1                  # the resume rebuilt the run's simulation config
     ra, rb = (json.loads((d / "result.json").read_text()) for d in (a, b))
     np.testing.assert_allclose(ra["ga_best_s"], rb["ga_best_s"], rtol=1e-6)
     for k in rb["cost_history"]:

@@ -442,7 +442,10 @@ def test_multirate_body_step_holds_the_rigid_terms_to_first_order():
         sim = simulator(0.1, 2.5e-4, float64=True)
         st, p = sim.statics, sim.statics.spec.param_dict(jnp.asarray(PAPER_S, jnp.float64))
         one = jax.jit(lambda s: S.step(st, sim.mx, sim.data0, p, sim.tables, s)[0])
-        s0 = initial(sim, PAPER_S)
+        # committed to the device, as the outputs of the programs below are (they read the
+        # model's device arrays): every call of each program then sees the same placement, so
+        # none is compiled a second time for another one
+        s0 = jax.device_put(initial(sim, PAPER_S), jax.devices()[0])
         for _ in range(120):                            # 30 ms into the gait: moving, both feet down
             s0 = one(s0)
         # the step given held (M, b): one compilation

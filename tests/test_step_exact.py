@@ -128,7 +128,7 @@ def test_contact_law_jacobian_blocks():
 PRESETS = ("default", "quick", "walk")
 
 
-@pytest.fixture(scope="module", params=PRESETS)
+@pytest.fixture(params=PRESETS)
 def kit(request):
     """(preset, results): the new and the old step at 16 random states, and the new step's
     implicit terms and MJX terms next to the old ones, all from one compiled function; for the
@@ -187,14 +187,23 @@ def _scale(x):
     return max(float(np.abs(x).max()), 1e-6)
 
 
-def test_step_equals_the_step_before_issue_12(kit):
-    """``new``: the step as it runs (jacfwd contact Jacobian), every preset; ``closed``: with
-    simulation.JACOBIAN_BY_JACFWD = False (the closed-form Jacobian), the default preset."""
+def test_step_and_its_terms_equal_the_step_before_issue_12(kit):
+    """Both checks on each preset's kit (its one compiled program, the file's most expensive):
+
+    * the step: ``new``, the step as it runs (jacfwd contact Jacobian), every preset;
+      ``closed``, with simulation.JACOBIAN_BY_JACFWD = False (the closed-form Jacobian), the
+      default preset;
+    * its terms: D = Jᵀ K J + ... against jacfwd of the old applied(q̇); M and qfrc_smooth of
+      the MJX stages against mjx.forward + full_m.
+
+    One test rather than two sharing a module-scoped kit: pytest-xdist's work stealing could
+    hand the two to different workers, and each would compile the kit."""
     name, res = kit
     variants = ("new", "closed") if name == "default" else ("new",)
     assert ("closed" in res) == (name == "default")
     for variant in variants:
         _check_step_against_old(f"{name}, {variant}", res[variant], res["old"])
+    _check_terms_against_old(name, res)
 
 
 def _check_step_against_old(name, new, old):
@@ -213,10 +222,7 @@ def _check_step_against_old(name, new, old):
     jax.tree_util.tree_map(lambda x, y: np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6), a.ctrl, b.ctrl)
 
 
-def test_implicit_matrix_and_mjx_terms_equal_the_old_ones(kit):
-    """D = Jᵀ K J + ... against jacfwd of the old applied(q̇); M and qfrc_smooth of the MJX
-    stages against mjx.forward + full_m."""
-    name, res = kit
+def _check_terms_against_old(name, res):
     ins, (q, r, D, M, f) = res["ins"], res["terms"]
     D_old = np.asarray(ins["D"])
     assert _scale(D_old) > 1e3

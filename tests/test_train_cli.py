@@ -22,7 +22,7 @@ from jaxgait import train as jtrain
 
 
 
-from _util import TINY_TRAIN, snapshot  # noqa: E402
+from _util import TINY_TRAIN, snapshot, train_memos  # noqa: E402
 
 #: Genome length of the default preset (the bad-bounds case gives 8 numbers, never it).
 DEFAULT_DIM = jconfig.build_config().genome_dim
@@ -411,33 +411,18 @@ OUTPUT_FILES = {"result.json", "metrics.json", "cost_history.csv", "fig3_cost.pn
                 "fig4_activations.png", "fig5_stick.png", "trajectory.sto", "checkpoint.npz"}
 
 
-#: TrainConfig fields the simulator does not read (search, refinement, bookkeeping).
-SEARCH_ONLY = {"seed", "generations", "population", "refine_steps", "refine_lr", "refine_clip",
-               "out", "progress", "devices"}
-
-
 @pytest.fixture(scope="module", autouse=True)
 def one_simulator_per_config():
-    """The train runs of this module share one Simulator per simulation config, so that its
-    jitted rollouts (the recorded best/paper rollout) compile once: train.build_simulator is
-    memoised on the whole config but the search settings. A run whose config differs in
+    """The train runs of this module share one Simulator per simulation config and, for each,
+    one compiled GA generation (``_util.train_memos``): its recorded best/paper rollout and its
+    generation are traced and compiled once, not once per run. A run whose config differs in
     anything the simulator reads (a resume that rebuilt another config, a --config that
-    changes the body or the controller) still gets its own simulator."""
-    real = jtrain.build_simulator
-    cache = {}
-
-    def cached(cfg, gait=None, **kw):
-        if kw or (gait is not None and cfg.run.data is None):
-            return real(cfg, gait, **kw)
-        key = json.dumps({k: v for k, v in cfg.to_dict().items() if k not in SEARCH_ONLY},
-                         sort_keys=True, default=str)
-        if key not in cache:
-            cache[key] = real(cfg, gait)
-        return cache[key]
-
+    changes the body or the controller) still gets its own simulator and programs."""
+    patches, sims = train_memos(jtrain)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(jtrain, "build_simulator", cached)
-        yield cache
+        for name, fn in patches.items():
+            mp.setattr(jtrain, name, fn)
+        yield sims
 
 
 @pytest.fixture(scope="module")
