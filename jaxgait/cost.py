@@ -62,6 +62,8 @@ def cost(summary: Summary, l_dist, cp: CostParams = CostParams()):
         c = c + cp.lam_track * summary.track_sq
     if cp.lam_emg:
         c = c + cp.lam_emg * summary.emg_off
+    if cp.lam_emg_burst:
+        c = c + cp.lam_emg_burst * summary.emg_burst
     bad = ~jnp.isfinite(c) | summary.diverged
     return jnp.where(bad, WORST_COST, jnp.minimum(c, WORST_COST))
 

@@ -620,18 +620,34 @@ class CostParams:
     #: strike). 0 when every muscle is silent outside its bursts; a muscle at a = 1 all cycle
     #: adds its off-share (1 - the EMG's on-share). 0 (off) in every preset.
     lam_emg: float = 0.0
+    #: [not in paper, not in SCONE's objective] EMG burst contrast, the agreement's shape: for
+    #: each leg and muscle the mean activation outside its Perry bursts, ō_m, against the mean
+    #: inside them, ī_m (each a time mean over the rollout at the leg's phase, as lam_emg's):
+    #: + λ_b (1/18) Σ_legs Σ_m ō_m / (ō_m + ī_m + ε)
+    #: in [0, 1): 0 for a muscle silent outside its bursts and active in them, 1/2 for one that
+    #: is flat all cycle, → 1 for one active only outside them. Like the agreement's rule (a
+    #: fraction of each muscle's own peak) it does not depend on the activation's scale, so a
+    #: silent muscle is not its optimum (docs/results.md §0.34: under lam_emg alone VAS, RF,
+    #: BFSH and GAS fell nearly silent and scored their always-active baselines). 0 (off) in
+    #: every preset.
+    lam_emg_burst: float = 0.0
+    #: ε of the burst contrast: an activation level (our choice, below the reflex controllers'
+    #: pre-stimulations of 0.01-0.1) under which a muscle counts as silent in and out of its
+    #: bursts alike, so the ratio stays finite for a muscle at a = 0.
+    emg_burst_eps: float = 1e-3
 
     def check(self) -> "CostParams":
         """Self, or a ValueError (one line) naming the first weight or constant out of range:
         every weight λ ≥ 0, α and the torque scale > 0, y_o^d < y_o^u, 0 < stride_min < stride_max."""
         for name in ("lam1", "lam2", "lam_fall", "lam_reserve", "lam_speed", "lam_effort",
-                     "lam_grf", "lam_limit", "lam_stride", "lam_drift", "lam_track", "lam_emg"):
+                     "lam_grf", "lam_limit", "lam_stride", "lam_drift", "lam_track", "lam_emg",
+                     "lam_emg_burst"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"cost.{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.stride_min < self.stride_max:
             raise ValueError(f"cost.stride_min ({self.stride_min}) must be > 0 and below "
                              f"cost.stride_max ({self.stride_max})")
-        for name in ("alpha", "limit_scale_nm"):
+        for name in ("alpha", "limit_scale_nm", "emg_burst_eps"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"cost.{name} must be > 0, got {getattr(self, name)}")
         if not (self.drift_skip >= 0 and float(self.drift_skip).is_integer()):

@@ -80,7 +80,9 @@ class SimState:
     z_strike: jax.Array    # (Z,)  stride state at the last right heel strike (Z = 0: drift term off)
     drift: jax.Array       # (2,)  Σ |W Δz|² over the strides counted, and their number
     track: jax.Array       # (4,)  t_HS right, t_HS left (s), ∫ tracking error dt, ∫ EMG-off
-                           #       activation dt ((0,): both terms off; CostParams.lam_track, lam_emg)
+                           #       activation dt ((0,): all three terms off; CostParams.lam_track,
+                           #       lam_emg); (58,) with lam_emg_burst: then also, per leg and
+                           #       muscle (2 x 9 each), ∫ off a dt, ∫ (1 - off) a dt, ∫ off dt
     alive: jax.Array       # bool
     fallen: jax.Array      # bool
     diverged: jax.Array    # bool
@@ -345,13 +347,15 @@ def _drift_update(st: Statics, state: SimState, strike_r, qpos, qvel) -> dict:
 
 
 def _track_update(st: Statics, state: SimState, strike, thetas, tables: Tables) -> dict:
-    """``track`` after a step (CostParams.lam_track, lam_emg), at the step's start with
-    φ_leg = clip((t - t_HS,leg) / T_data, 0, 1):
+    """``track`` after a step (CostParams.lam_track, lam_emg, lam_emg_burst), at the step's
+    start with φ_leg = clip((t - t_HS,leg) / T_data, 0, 1):
     ∫track += dt Σ_legs Σ_j w_j (θ_j - θ̄_j(φ_leg))² and ∫emg += dt (1/18) Σ_legs Σ_m
-    off_m(φ_leg) a_m (each 0 while its λ is 0); then each leg's t_HS becomes t + dt at its
-    heel strike. Nothing (the field unchanged, shape (0,)) when both terms are off."""
+    off_m(φ_leg) a_m (each 0 while its λ is 0); with lam_emg_burst, per leg and muscle (2, 9)
+    each, ∫ off_m a_m dt, ∫ (1 - off_m) a_m dt and ∫ off_m dt += dt × the same at φ_leg; then
+    each leg's t_HS becomes t + dt at its heel strike. Nothing (the field unchanged, shape (0,))
+    when the three terms are off."""
     cp = st.costp
-    if not (cp.lam_track or cp.lam_emg):
+    if not (cp.lam_track or cp.lam_emg or cp.lam_emg_burst):
         return {}
     t_hs = state.track[:2]
     phase = jnp.clip((state.t - t_hs) / st.stride_time, 0.0, 1.0)          # (2,)
@@ -360,11 +364,30 @@ def _track_update(st: Statics, state: SimState, strike, thetas, tables: Tables) 
     if cp.lam_track:
         ref = sample_profile(tables.ref, phase)[:, :3]                       # (2, 3)
         err = jnp.sum(jnp.asarray(cp.track_weights, thetas.dtype) * (thetas - ref) ** 2)
-    off = zero
-    if cp.lam_emg:
-        off = jnp.mean(sample_profile(tables.emg_off, phase) * state.act)    # (2, 9) -> ()
+    off, burst = zero, state.track[4:]
+    if cp.lam_emg or cp.lam_emg_burst:
+        mask = sample_profile(tables.emg_off, phase)                         # (2, 9)
+        if cp.lam_emg:
+            off = jnp.mean(mask * state.act)                                 # ()
+        if cp.lam_emg_burst:
+            a = state.act
+            burst = burst + st.dt * jnp.concatenate([(mask * a).ravel(), ((1.0 - mask) * a).ravel(),
+                                                     mask.ravel()])
     t_hs = jnp.where(strike, state.t + st.dt, t_hs)
-    return {"track": jnp.concatenate([t_hs, state.track[2:] + st.dt * jnp.stack([err, off])])}
+    return {"track": jnp.concatenate([t_hs, state.track[2:4] + st.dt * jnp.stack([err, off]), burst])}
+
+
+def emg_burst_contrast(burst, t_run, eps):
+    """(1/18) Σ_legs Σ_m ō_m / (ō_m + ī_m + ε) (CostParams.lam_emg_burst) from ``burst``
+    (..., 54) = ∫ off a dt, ∫ (1 - off) a dt, ∫ off dt (each 2 x 9, flattened) over a rollout of
+    t_run s: ō = ∫ off a dt / ∫ off dt and ī = ∫ (1 - off) a dt / ∫ (1 - off) dt, the mean
+    activations outside and inside each muscle's bursts (a time in a window shorter than 1e-9 s
+    counts as 1e-9 s, so a window not reached adds 0). Shape (...)."""
+    a_off, a_on, t_off = jnp.split(burst, 3, axis=-1)
+    t_on = jnp.expand_dims(t_run, -1) - t_off
+    o = a_off / jnp.maximum(t_off, 1e-9)
+    i = a_on / jnp.maximum(t_on, 1e-9)
+    return jnp.mean(o / (o + i + eps), axis=-1)
 
 
 def _account(st: Statics, old: SimState, new: SimState, grf, h):
@@ -561,8 +584,10 @@ def initial_state(st: Statics, params: dict, tables: Tables, q0_legs, qd0_legs, 
         y_max=com[1], barrier_sum=zero, tau_sq=jnp.zeros(2, dtype), pen_sum=jnp.zeros(3, dtype),
         z_strike=jnp.zeros(len(DRIFT_SCALES) if st.costp.lam_drift else 0, dtype),
         drift=jnp.zeros(2, dtype),
-        track=(jnp.array([0.0, -0.5 * st.stride_time, 0.0, 0.0], dtype)
-               if st.costp.lam_track or st.costp.lam_emg else jnp.zeros(0, dtype)),
+        track=(jnp.concatenate([jnp.array([0.0, -0.5 * st.stride_time, 0.0, 0.0], dtype),
+                                jnp.zeros(54 if st.costp.lam_emg_burst else 0, dtype)])
+               if st.costp.lam_track or st.costp.lam_emg or st.costp.lam_emg_burst
+               else jnp.zeros(0, dtype)),
         alive=jnp.array(True), fallen=jnp.array(False), diverged=jnp.array(False),
         fall_time=jnp.asarray(st.sp.t_final, dtype),
     )
@@ -623,6 +648,8 @@ def _summarize(st: Statics, state: SimState, trajectory) -> Summary:
         drift=state.drift[0] / jnp.maximum(state.drift[1], 1.0),
         track_sq=state.track[2] / t_run if st.costp.lam_track else jnp.zeros_like(t_run),
         emg_off=state.track[3] / t_run if st.costp.lam_emg else jnp.zeros_like(t_run),
+        emg_burst=(emg_burst_contrast(state.track[4:], t_run, st.costp.emg_burst_eps)
+                   if st.costp.lam_emg_burst else jnp.zeros_like(t_run)),
         trajectory=trajectory,
     )
 
@@ -797,7 +824,7 @@ class Simulator:
         self.tables = Tables(
             profile=jnp.asarray(self.feedforward, dtype),
             ref=jnp.asarray(np.concatenate([legs.angles[0], legs.velocities[0], legs.torques[0]], axis=1), dtype),
-            emg_off=_emg_off_table(dtype) if cost_params.lam_emg else None)
+            emg_off=_emg_off_table(dtype) if cost_params.lam_emg or cost_params.lam_emg_burst else None)
         self._q0 = jnp.asarray(np.stack([legs.angles[0, 0], legs.angles[0, half]]), dtype)
         self._qd0 = jnp.asarray(np.stack([legs.velocities[0, 0], legs.velocities[0, half]]), dtype)
         #: Genome length: the controller's genes (ControllerSpec.layout).

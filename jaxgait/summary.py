@@ -37,6 +37,8 @@ class Summary:
                          tracking error against the data (CostParams.lam_track; 0 when off).
       emg_off:      ()   time mean of (1/18) Σ_legs Σ_m off_m(φ_leg) a_m, the activation
                          outside Perry's EMG bursts (CostParams.lam_emg; 0 when off).
+      emg_burst:    ()   (1/18) Σ_legs Σ_m ō_m / (ō_m + ī_m + ε), each muscle's mean activation
+                         outside its bursts against inside (CostParams.lam_emg_burst; 0 when off).
       trajectory:   dict of decimated arrays (time, qpos, act, grf, ...) or None.
     """
 
@@ -60,4 +62,5 @@ class Summary:
     drift: jax.Array | float = 0.0
     track_sq: jax.Array | float = 0.0
     emg_off: jax.Array | float = 0.0
+    emg_burst: jax.Array | float = 0.0
     trajectory: dict | None = field(default=None)

@@ -93,14 +93,15 @@ def test_track_term_integrates_the_data_error_and_observes_the_rollout():
     base = jconfig.build_config(preset="quick", overrides={"t_final": 0.1, "sim": {"decimation": 1}})
     w = (1.0, 2.0, 3.0)
     sims = [jeval.build_simulator(dataclasses.replace(base, cost=dataclasses.replace(
-        base.cost, lam_track=lam, track_weights=w, lam_drift=lam, lam_emg=lam))) for lam in (0.0, 1.0)]
+        base.cost, lam_track=lam, track_weights=w, lam_drift=lam, lam_emg=lam, lam_emg_burst=lam)))
+        for lam in (0.0, 1.0)]
     g = jnp.asarray(base.default_genome(), jnp.float32)[None]
     a, b = (s.evaluate(g, record=True) for s in sims)
     for f in dataclasses.fields(a):
-        if f.name in ("trajectory", "track_sq", "drift", "emg_off"):
+        if f.name in ("trajectory", "track_sq", "drift", "emg_off", "emg_burst"):
             continue
         np.testing.assert_array_equal(np.asarray(getattr(a, f.name)), np.asarray(getattr(b, f.name)), f.name)
-    assert float(a.track_sq[0]) == 0.0 == float(a.emg_off[0])
+    assert float(a.track_sq[0]) == 0.0 == float(a.emg_off[0]) == float(a.emg_burst[0])
     assert int(np.asarray(b.heel_strikes).sum()) == 0
     tr = b.trajectory
     t = np.asarray(tr["time"][0], np.float64)                  # t_1 .. t_N (states after each step)
@@ -133,17 +134,27 @@ def test_track_term_integrates_the_data_error_and_observes_the_rollout():
     t0 = np.concatenate([[0.0], t[:-1]])
     timing = load_emg_timing()
     grid = np.arange(101.0)
-    total = 0.0
+    total, ratios = 0.0, []
     for leg, phi0 in enumerate((0.0, 0.5)):
         pct = 100.0 * np.clip(t0 / T + phi0, 0.0, 1.0)
         for m, name in enumerate(timing):
             on = np.zeros(101)
             for lo, hi in timing[name]:
                 on[(grid >= lo) & (grid <= hi)] = 1.0
-            total += np.sum((1.0 - np.interp(pct, grid, on)) * act[:, leg, m])
+            off = 1.0 - np.interp(pct, grid, on)
+            total += np.sum(off * act[:, leg, m])
+            # the burst contrast: mean activation outside / inside the bursts (a window not
+            # reached in these 0.1 s counts 1e-9 s, so it adds 0 to its side)
+            o = dt * np.sum(off * act[:, leg, m]) / max(dt * off.sum(), 1e-9)
+            i = dt * np.sum((1 - off) * act[:, leg, m]) / max(t[-1] - dt * off.sum(), 1e-9)
+            ratios.append(o / (o + i + sim.cost_params.emg_burst_eps))
     want_emg = dt * total / 18 / t[-1]
     assert want_emg > 0
     np.testing.assert_allclose(float(b.emg_off[0]), want_emg, rtol=1e-4)
+    # 0.1 s in, each leg has seen some muscles' windows from one side only (ratio 0 or ~1)
+    # and others from both
+    assert 0.05 < float(np.mean(ratios)) < 0.95 and min(ratios) < 0.01 and max(ratios) > 0.99
+    np.testing.assert_allclose(float(b.emg_burst[0]), np.mean(ratios), rtol=1e-4)
 
 
 def test_track_weights_from_toml_and_bad_settings_refused():
@@ -151,9 +162,58 @@ def test_track_weights_from_toml_and_bad_settings_refused():
     assert cfg.cost.lam_track == 5.0 and cfg.cost.track_weights == (0.0, 0.0, 1.0)
     assert jconfig.TrainConfig.from_dict(cfg.to_dict()).cost == cfg.cost
     assert jconfig.build_config(overrides={"cost": {"lam_emg": 2}}).cost.lam_emg == 2.0
+    assert jconfig.build_config(overrides={"cost": {"lam_emg_burst": 3}}).cost.lam_emg_burst == 3.0
     for table, needle in (({"lam_track": -1.0}, "lam_track"), ({"lam_emg": -1.0}, "lam_emg"),
+                          ({"lam_emg_burst": -1.0}, "lam_emg_burst"),
+                          ({"emg_burst_eps": 0.0}, "emg_burst_eps"),
                           ({"track_weights": [1.0, 2.0]}, "track_weights"),
                           ({"track_weights": [1.0, -1.0, 0.0]}, "track_weights"),
                           ({"track_weights": "ankle"}, "track_weights")):
         with pytest.raises(jconfig.ConfigError, match=needle):
             jconfig.build_config(overrides={"cost": table})
+
+
+def test_emg_burst_contrast_is_0_in_bursts_half_when_flat_and_free_of_scale():
+    """A muscle active only inside its burst scores 0 (two of them here, at two levels), one
+    flat all cycle 1/2, one active only outside its burst ~1, a silent one 0; multiplying every activation by 4 changes the mean
+    only through ε; each leg's windows are read at its own phase (the left leg half a cycle
+    on)."""
+    from jaxgait.simulation import _track_update, emg_burst_contrast
+
+    T, dt = 1.0, 0.01
+    off = np.ones((101, 9), np.float32)
+    off[:51, :] = 0.0                         # every muscle's burst: 0..50 % of the cycle
+    cp = CostParams(lam_emg_burst=1.0)
+    St = type("St", (), {"costp": cp, "stride_time": T, "dt": dt})
+    tables = type("Tb", (), {"emg_off": jnp.asarray(off)})()
+
+    def rollout(scale):
+        s = type("S", (), {})()
+        s.track = jnp.zeros(58, jnp.float32).at[1].set(-0.5 * T)
+        for k in range(100):                  # one cycle of the right leg, t = 0 .. 0.99 s
+            s.t = jnp.asarray(k * dt, jnp.float32)
+            act = np.zeros((2, 9), np.float32)
+            for leg, ph in enumerate(((k * dt) % 1.0, (k * dt + 0.5) % 1.0)):
+                inside = ph <= 0.505
+                act[leg, 0] = 0.5 if inside else 0.0     # in its burst only
+                act[leg, 1] = 0.3                        # flat
+                act[leg, 2] = 0.0 if inside else 0.2     # outside its burst only
+                act[leg, 3] = 0.1 if inside else 0.0     # in its burst only, at another level
+            s.act = jnp.asarray(scale * act)
+            strike = jnp.asarray([False, k == 49])          # the left leg strikes at 0.5 s
+            s.track = _track_update(St, s, strike, jnp.zeros((2, 3)), tables)["track"]
+        return s.track
+
+    per = []
+    for scale in (1.0, 4.0):
+        tr = rollout(scale)
+        # the right leg spent 51 of its 100 steps in the burst window, the left leg likewise
+        np.testing.assert_allclose(np.asarray(tr[4 + 36:4 + 54]).reshape(2, 9)[:, 0], 0.49, atol=0.011)
+        o = np.asarray(tr[4:22]).reshape(2, 9) / np.asarray(tr[40:58]).reshape(2, 9)
+        per.append(o)
+        c = float(emg_burst_contrast(tr[4:], jnp.asarray(1.0, jnp.float32), cp.emg_burst_eps))
+        eps = cp.emg_burst_eps
+        want = 2 * (0.0 + 0.3 * scale / (0.6 * scale + eps) + 0.2 * scale / (0.2 * scale + eps)) / 18
+        np.testing.assert_allclose(c, want, rtol=2e-3)
+    assert abs(2 * (0.5 + 1.0) / 18 - want) < 1e-3    # the flat muscle 1/2, the off-only one ~1
+    np.testing.assert_allclose(per[1], 4.0 * per[0], rtol=1e-5)
