@@ -7,7 +7,7 @@ without changing it), to calibrate their weights against a run's cost.
     python experiments/emg_terms.py RUN_DIR [RUN_DIR ...] [--seconds T]
 
 Prints one line per run (T s, default 16: the robust searches' horizon): emg_off, emg_burst,
-and the EMG agreement and per-muscle scores of the run's ``metrics.json``.
+and the EMG agreement and per-muscle scores of the run's recorded metrics (``result.json``).
 """
 from __future__ import annotations
 
@@ -34,20 +34,13 @@ def main(argv=None) -> int:
     import jax.numpy as jnp
 
     from jaxgait import evaluate as ev
-    from jaxgait.config import TrainConfig
-    from jaxgait.io import read_json
 
     for run in a.runs:
-        try:
-            r = read_json(Path(run) / "result.json")
-            m = read_json(Path(run) / "metrics.json")
-            cfg = TrainConfig.from_dict(r["config"])
-        except Exception as e:           # noqa: BLE001 - any unreadable run: one line, exit 2
-            print(f"{PROG}: error: {run}: not a saved run ({type(e).__name__}: {e})", file=sys.stderr)
-            return 2
+        r, genome, cfg = ev.read_run(PROG, run)                   # exit 2 on a bad run
+        m = r.get("metrics") or {}
         cfg = dataclasses.replace(cfg, cost=dataclasses.replace(cfg.cost, lam_emg=1.0, lam_emg_burst=1.0))
-        sim = ev.build_simulator(cfg, None, t_final=a.seconds)
-        s = sim.evaluate(jnp.asarray([r["best_s"]], jnp.float32))
+        sim = ev.build_simulator(cfg, ev.load_gait_data(cfg.run.data), t_final=a.seconds)
+        s = sim.evaluate(jnp.asarray(genome, jnp.float32)[None])
         per = " ".join(f"{k[:4]} {v:.2f}" for k, v in m.get("emg_agreement_per_muscle", {}).items())
         fall = float(s.fall_time[0])
         print(f"{run}: {a.seconds:g} s (fall {fall:.2f} s): emg_off {float(s.emg_off[0]):.4f}, "

@@ -346,6 +346,17 @@ def _drift_update(st: Statics, state: SimState, strike_r, qpos, qvel) -> dict:
     return {"z_strike": jnp.where(strike_r, z, state.z_strike), "drift": state.drift + inc}
 
 
+def _reads_phase(cp) -> bool:
+    """Whether a cost term reads each leg's phase, so that ``SimState.track`` is kept
+    (CostParams.lam_track, lam_emg, lam_emg_burst)."""
+    return bool(cp.lam_track or cp.lam_emg or cp.lam_emg_burst)
+
+
+def _reads_emg_mask(cp) -> bool:
+    """Whether a cost term reads Perry's on/off mask (``Tables.emg_off``)."""
+    return bool(cp.lam_emg or cp.lam_emg_burst)
+
+
 def _track_update(st: Statics, state: SimState, strike, thetas, tables: Tables) -> dict:
     """``track`` after a step (CostParams.lam_track, lam_emg, lam_emg_burst), at the step's
     start with φ_leg = clip((t - t_HS,leg) / T_data, 0, 1):
@@ -355,7 +366,7 @@ def _track_update(st: Statics, state: SimState, strike, thetas, tables: Tables) 
     each leg's t_HS becomes t + dt at its heel strike. Nothing (the field unchanged, shape (0,))
     when the three terms are off."""
     cp = st.costp
-    if not (cp.lam_track or cp.lam_emg or cp.lam_emg_burst):
+    if not _reads_phase(cp):
         return {}
     t_hs = state.track[:2]
     phase = jnp.clip((state.t - t_hs) / st.stride_time, 0.0, 1.0)          # (2,)
@@ -365,7 +376,7 @@ def _track_update(st: Statics, state: SimState, strike, thetas, tables: Tables) 
         ref = sample_profile(tables.ref, phase)[:, :3]                       # (2, 3)
         err = jnp.sum(jnp.asarray(cp.track_weights, thetas.dtype) * (thetas - ref) ** 2)
     off, burst = zero, state.track[4:]
-    if cp.lam_emg or cp.lam_emg_burst:
+    if _reads_emg_mask(cp):
         mask = sample_profile(tables.emg_off, phase)                         # (2, 9)
         if cp.lam_emg:
             off = jnp.mean(mask * state.act)                                 # ()
@@ -586,8 +597,7 @@ def initial_state(st: Statics, params: dict, tables: Tables, q0_legs, qd0_legs, 
         drift=jnp.zeros(2, dtype),
         track=(jnp.concatenate([jnp.array([0.0, -0.5 * st.stride_time, 0.0, 0.0], dtype),
                                 jnp.zeros(54 if st.costp.lam_emg_burst else 0, dtype)])
-               if st.costp.lam_track or st.costp.lam_emg or st.costp.lam_emg_burst
-               else jnp.zeros(0, dtype)),
+               if _reads_phase(st.costp) else jnp.zeros(0, dtype)),
         alive=jnp.array(True), fallen=jnp.array(False), diverged=jnp.array(False),
         fall_time=jnp.asarray(st.sp.t_final, dtype),
     )
@@ -824,7 +834,7 @@ class Simulator:
         self.tables = Tables(
             profile=jnp.asarray(self.feedforward, dtype),
             ref=jnp.asarray(np.concatenate([legs.angles[0], legs.velocities[0], legs.torques[0]], axis=1), dtype),
-            emg_off=_emg_off_table(dtype) if cost_params.lam_emg or cost_params.lam_emg_burst else None)
+            emg_off=_emg_off_table(dtype) if _reads_emg_mask(cost_params) else None)
         self._q0 = jnp.asarray(np.stack([legs.angles[0, 0], legs.angles[0, half]]), dtype)
         self._qd0 = jnp.asarray(np.stack([legs.velocities[0, 0], legs.velocities[0, half]]), dtype)
         #: Genome length: the controller's genes (ControllerSpec.layout).

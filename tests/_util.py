@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import os
 
 import jax
@@ -48,10 +49,6 @@ def train_memos(jtrain):
       is compiled by the real function every time. A run that reuses a program reports the
       first run's compile time in its timing line.
     """
-    import json
-
-    import jax
-
     real_build, real_compiled = jtrain.build_simulator, jtrain.compiled_generation
     sims, programs = {}, {}
 

@@ -175,9 +175,9 @@ def test_track_weights_from_toml_and_bad_settings_refused():
 
 def test_emg_burst_contrast_is_0_in_bursts_half_when_flat_and_free_of_scale():
     """A muscle active only inside its burst scores 0 (two of them here, at two levels), one
-    flat all cycle 1/2, one active only outside its burst ~1, a silent one 0; multiplying every activation by 4 changes the mean
-    only through ε; each leg's windows are read at its own phase (the left leg half a cycle
-    on)."""
+    flat all cycle 1/2, one active only outside its burst ~1, a silent one 0; multiplying every
+    activation by 4 changes the mean only through ε; each leg's windows are read at its own
+    phase (the left leg half a cycle on)."""
     from jaxgait.simulation import _track_update, emg_burst_contrast
 
     T, dt = 1.0, 0.01
