@@ -245,3 +245,46 @@ def test_prestim_constants_follow_each_legs_contact_and_add_to_the_reflex():
         with pytest.raises(ValueError):
             ControllerSpec.from_dict({"parts": ["reflex", "prestim"], "genes": "ALL",
                                       "options": {"prestim": bad}})
+
+
+def test_prestim_layout_moves_the_shared_prestimulations_without_changing_the_excitations():
+    """experiments/prestim_layout.py re-expresses a reflex genome with one pre-stimulation per
+    muscle and gait state: with the constants at the shared S_0's values the composed controller's
+    excitations equal the reflex's (both legs, both contact states), and --zero removes exactly
+    that constant from that muscle and phase."""
+    import importlib.util
+    from pathlib import Path
+
+    from jaxgait.config import build_config
+
+    spec_file = Path(__file__).resolve().parent.parent / "experiments" / "prestim_layout.py"
+    mod_spec = importlib.util.spec_from_file_location("prestim_layout", spec_file)
+    layout = importlib.util.module_from_spec(mod_spec)
+    mod_spec.loader.exec_module(layout)
+
+    cfg = build_config(preset="reflex-gpu")
+    old = cfg.controller
+    lo, hi = (np.asarray(b) for b in old.bounds_arrays())
+    g = np.random.default_rng(3).uniform(lo, hi)
+    vals = dict(zip(old.genes, map(float, g)))
+    d, g_new = layout.relayout(cfg.to_dict(), vals)
+    new = build_config(file_values=d).controller
+    assert "prestim" in new.parts and not {"s0_stance", "s0_swing"} & set(new.genes)
+    assert len(g_new) == new.genome_dim == old.genome_dim - 2 + 14
+
+    def drive(spec, genome, s):
+        p, part, tb = spec.param_dict(jnp.asarray(genome, jnp.float32)), spec.build(), tables()
+        return np.asarray(part.step(p, part.init(p, s, ENV, tb), s, ENV, tb)[1].u)
+
+    for contact in ([True, False], [False, True]):
+        s = sensors(contact=jnp.array(contact), load=jnp.array([300.0, 0.0] if contact[0] else [0.0, 300.0]))
+        u_old = drive(old, g, s)
+        np.testing.assert_allclose(drive(new, g_new, s), u_old, rtol=1e-5, atol=1e-6)
+        _, g_zero = layout.relayout(cfg.to_dict(), vals, zero=("c0_stance_RF",))
+        diff = u_old - drive(new, g_zero, s)
+        stance = int(not contact[0])                      # the leg that is loaded
+        np.testing.assert_allclose(diff[stance, 6], vals["s0_stance"], rtol=1e-5)   # RF = 6
+        diff[stance, 6] = 0.0
+        np.testing.assert_allclose(diff, 0.0, atol=1e-6)
+    with pytest.raises(ValueError, match="zero"):
+        layout.relayout(cfg.to_dict(), vals, zero=("c0_stance_HFL",))
