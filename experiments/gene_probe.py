@@ -15,7 +15,6 @@ config's t_final). One line per variant on stdout; ``--out`` writes them all as 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
