@@ -10,7 +10,10 @@ A VARIANT is ``base`` (the run's genome) or comma-separated ``GENE=VALUE`` / ``G
 changes, e.g. ``c0_stance_RF=0,c0_stance_BFSH=0`` or ``c0_swing_GAS*=0.5``. ``--config`` scores
 the genome under another config with the same genes (its cost and rollouts; e.g. a search's
 config before it is run); ``--seconds`` sets the nominal rollout's length (default: the
-config's t_final). One line per variant on stdout; ``--out`` writes them all as JSON.
+config's t_final). One line per variant on stdout; ``--out`` writes them all as JSON;
+``--write DIR`` (one variant only) also writes DIR/result.json with that variant's genome as
+``best_s`` and the scored config, a start for ``train --init-from`` or a run for ``evaluate`` /
+``experiments/robustness.sh`` (``derived_from`` names RUN_DIR and the variant).
 """
 from __future__ import annotations
 
@@ -54,6 +57,8 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default=None, help="score under this config file (same genes)")
     ap.add_argument("--seconds", type=float, default=None, help="nominal rollout length (s)")
     ap.add_argument("--out", default=None, help="also write the results as JSON")
+    ap.add_argument("--write", default=None, metavar="DIR",
+                    help="with one variant: write DIR/result.json holding its genome")
     a = ap.parse_args(argv)
 
     import jax.numpy as jnp
@@ -69,6 +74,8 @@ def main(argv=None) -> int:
             if other.genes != cfg.genes:
                 raise ValueError(f"{a.config} has other genes than {a.run}")
             cfg = other
+        if a.write is not None and (len(a.variants) != 1 or (Path(a.write) / "result.json").exists()):
+            raise ValueError("--write needs exactly one variant and a DIR without a result.json")
         if a.seconds is not None and not a.seconds > 0:
             raise ValueError(f"--seconds must be > 0, got {a.seconds}")
         lo, hi = (np.asarray(b) for b in cfg.controller.bounds_arrays())
@@ -95,6 +102,12 @@ def main(argv=None) -> int:
               f"stride {f(m.get('stride_time_s'))} grf {f(m.get('grf_vertical_peak_bw'))} "
               f"corr {'/'.join(f(x) for x in jc.values()) or '-'} EMG {f(m.get('emg_agreement'), 3)} "
               f"[{' '.join(f'{k[:4]} {x:.2f}' for k, x in per.items())}]", flush=True)
+    if a.write:
+        Path(a.write).mkdir(parents=True, exist_ok=True)
+        atomic_write_json(Path(a.write) / "result.json",
+                          {"best_s": [float(x) for x in genomes[0]], "config": cfg.to_dict(),
+                           "derived_from": {"run": a.run, "variant": a.variants[0], "config": a.config,
+                                            "script": "experiments/gene_probe.py"}})
     if a.out:
         atomic_write_json(a.out, {"run": a.run, "config": a.config, "seconds": sim.sim_params.t_final,
                                   "variants": rows})
