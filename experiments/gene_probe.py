@@ -78,7 +78,7 @@ def main(argv=None) -> int:
             raise ValueError("--write needs exactly one variant and a DIR without a result.json")
         if a.seconds is not None and not a.seconds > 0:
             raise ValueError(f"--seconds must be > 0, got {a.seconds}")
-        lo, hi = (np.asarray(b) for b in cfg.controller.bounds_arrays())
+        lo, hi = np.asarray(cfg.search.lo), np.asarray(cfg.search.hi)     # the search's bounds
         genomes = np.stack([parse_variant(v, cfg.genes, genome) for v in a.variants])
         out = np.flatnonzero(np.any((genomes < lo) | (genomes > hi), axis=1))
         if out.size:
@@ -88,8 +88,10 @@ def main(argv=None) -> int:
         return 2
     gait = ev.load_gait_data(cfg.run.data)
     g32 = jnp.asarray(genomes, jnp.float32)
-    robust = np.asarray(ev.build_simulator(cfg, gait).cost(g32))
-    sim = ev.build_simulator(cfg, gait, t_final=a.seconds)
+    sim = ev.build_simulator(cfg, gait)
+    robust = np.asarray(sim.cost(g32))
+    if a.seconds is not None:                     # the nominal rollout's own horizon
+        sim = ev.build_simulator(cfg, gait, t_final=a.seconds)
     summary = ev.recorded_rollout(sim, genomes)
     rows = []
     for i, v in enumerate(a.variants):

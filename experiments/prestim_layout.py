@@ -100,8 +100,8 @@ def main(argv=None) -> int:
             sets[name] = float(v)
         d, g = relayout(cfg.to_dict(), dict(zip(cfg.genes, map(float, genome))), a.zero, sets)
         new = TrainConfig.from_dict(d, source="re-expressed config")
-        lo, hi = new.controller.bounds_arrays()
-        out = [n for n, x, a, b in zip(new.genes, g, lo, hi) if not a <= x <= b]
+        lo, hi = new.search.lo, new.search.hi                  # the search's bounds
+        out = [n for n, x, l, h in zip(new.genes, g, lo, hi) if not l <= x <= h]
         if out:
             raise ValueError(f"genes outside their bounds: {out}")
     except ValueError as e:
