@@ -16,6 +16,10 @@
       + λ_u mean_t (1/18) Σ_legs Σ_m (1 - on_m(φ_leg)) a_m
                                 (activation outside Perry 1992's EMG on-bursts, at the
                                 tracking term's phase; 0 in every preset)
+      + λ_b (1/18) Σ_legs Σ_m ō_m / (ō_m + ī_m + ε)
+                                (EMG burst contrast; 0 in every preset)
+      + λ_A (1 - soft EMG agreement of the phase-binned activations)
+                                (:func:`jaxgait.simulation.emg_disagreement`; 0 in every preset)
 
 with l_dist = v_data t_f. y_o^u and y_o^d are taken relative to the initial trunk COM height.
 The barrier is a time average ([not in paper]: the paper does not say whether it is taken at t_f;
@@ -64,6 +68,8 @@ def cost(summary: Summary, l_dist, cp: CostParams = CostParams()):
         c = c + cp.lam_emg * summary.emg_off
     if cp.lam_emg_burst:
         c = c + cp.lam_emg_burst * summary.emg_burst
+    if cp.lam_emg_agree:
+        c = c + cp.lam_emg_agree * summary.emg_disagree
     bad = ~jnp.isfinite(c) | summary.diverged
     return jnp.where(bad, WORST_COST, jnp.minimum(c, WORST_COST))
 

@@ -635,21 +635,43 @@ class CostParams:
     #: pre-stimulations of 0.01-0.1) under which a muscle counts as silent in and out of its
     #: bursts alike, so the ratio stays finite for a muscle at a = 0.
     emg_burst_eps: float = 1e-3
+    #: [not in paper, not in SCONE's objective] EMG agreement, the score of issue 10 §4 itself
+    #: made smooth: for each leg and muscle the rollout's mean activation p_b in each of B phase
+    #: bins of its leg's cycle (φ_leg, the tracking term's phase), its peak P = max_b p_b over
+    #: the bins reached, the soft "active" s_b = σ((p_b - f P) / (w P)) (f = 0.2, the rule of
+    #: jaxgait.activations) and Perry's on-mask o_b at the bin's centre:
+    #: + λ_A (1 - (1/18) Σ_legs Σ_m mean_b [o_b s_b + (1 - o_b)(1 - s_b)])
+    #: the mean over the bins reached. As w → 0 the bracket is the agreement of the binned
+    #: cycle (tests/test_track.py); like it, it is free of the activations' scale. What the
+    #: burst contrast (lam_emg_burst) misses and this term sees: a muscle whose level outside
+    #: its bursts is below a fifth of its peak scores as silent there, however small its burst
+    #: (docs/results.md §0.36). 0 (off) in every preset.
+    lam_emg_agree: float = 0.0
+    #: B of the EMG agreement term: phase bins per cycle (our choice: 2 % each; Perry's
+    #: bursts are given to 1 %).
+    emg_agree_bins: int = 50
+    #: w of the EMG agreement term: the sigmoid's width as a fraction of each muscle's peak
+    #: (our choice: a twentieth, a quarter of the threshold f = 0.2, so that the term moves
+    #: before a bin crosses the threshold).
+    emg_agree_width: float = 0.05
 
     def check(self) -> "CostParams":
         """Self, or a ValueError (one line) naming the first weight or constant out of range:
         every weight λ ≥ 0, α and the torque scale > 0, y_o^d < y_o^u, 0 < stride_min < stride_max."""
         for name in ("lam1", "lam2", "lam_fall", "lam_reserve", "lam_speed", "lam_effort",
                      "lam_grf", "lam_limit", "lam_stride", "lam_drift", "lam_track", "lam_emg",
-                     "lam_emg_burst"):
+                     "lam_emg_burst", "lam_emg_agree"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"cost.{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.stride_min < self.stride_max:
             raise ValueError(f"cost.stride_min ({self.stride_min}) must be > 0 and below "
                              f"cost.stride_max ({self.stride_max})")
-        for name in ("alpha", "limit_scale_nm", "emg_burst_eps"):
+        for name in ("alpha", "limit_scale_nm", "emg_burst_eps", "emg_agree_width"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"cost.{name} must be > 0, got {getattr(self, name)}")
+        b = self.emg_agree_bins
+        if not (float(b).is_integer() and 2 <= b <= 1000):
+            raise ValueError(f"cost.emg_agree_bins must be a whole number in 2..1000, got {b}")
         if not (self.drift_skip >= 0 and float(self.drift_skip).is_integer()):
             raise ValueError(f"cost.drift_skip must be a whole number >= 0, got {self.drift_skip}")
         w = self.track_weights

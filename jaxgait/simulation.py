@@ -80,9 +80,11 @@ class SimState:
     z_strike: jax.Array    # (Z,)  stride state at the last right heel strike (Z = 0: drift term off)
     drift: jax.Array       # (2,)  Σ |W Δz|² over the strides counted, and their number
     track: jax.Array       # (4,)  t_HS right, t_HS left (s), ∫ tracking error dt, ∫ EMG-off
-                           #       activation dt ((0,): all three terms off; CostParams.lam_track,
-                           #       lam_emg); (58,) with lam_emg_burst: then also, per leg and
-                           #       muscle (2 x 9 each), ∫ off a dt, ∫ (1 - off) a dt, ∫ off dt
+                           #       activation dt ((0,): every phase term off; CostParams.lam_track,
+                           #       lam_emg); + 54 with lam_emg_burst: per leg and muscle
+                           #       (2 x 9 each), ∫ off a dt, ∫ (1 - off) a dt, ∫ off dt; then
+                           #       + 20 B with lam_emg_agree: per leg, muscle and phase bin
+                           #       ∫ a dt (2 x 9 x B), per leg and bin ∫ dt (2 x B)
     alive: jax.Array       # bool
     fallen: jax.Array      # bool
     diverged: jax.Array    # bool
@@ -348,13 +350,19 @@ def _drift_update(st: Statics, state: SimState, strike_r, qpos, qvel) -> dict:
 
 def _reads_phase(cp) -> bool:
     """Whether a cost term reads each leg's phase, so that ``SimState.track`` is kept
-    (CostParams.lam_track, lam_emg, lam_emg_burst)."""
-    return bool(cp.lam_track or cp.lam_emg or cp.lam_emg_burst)
+    (CostParams.lam_track, lam_emg, lam_emg_burst, lam_emg_agree)."""
+    return bool(cp.lam_track or cp.lam_emg or cp.lam_emg_burst or cp.lam_emg_agree)
 
 
 def _reads_emg_mask(cp) -> bool:
-    """Whether a cost term reads Perry's on/off mask (``Tables.emg_off``)."""
+    """Whether a cost term reads Perry's on/off mask (``Tables.emg_off``) at every step."""
     return bool(cp.lam_emg or cp.lam_emg_burst)
+
+
+def _track_sizes(cp) -> tuple[int, int]:
+    """The sizes of ``SimState.track``'s burst block (54 with lam_emg_burst) and agreement
+    block (20 B with lam_emg_agree, B = emg_agree_bins), each 0 when its term is off."""
+    return (54 if cp.lam_emg_burst else 0), (20 * int(cp.emg_agree_bins) if cp.lam_emg_agree else 0)
 
 
 def _track_update(st: Statics, state: SimState, strike, thetas, tables: Tables) -> dict:
@@ -375,7 +383,10 @@ def _track_update(st: Statics, state: SimState, strike, thetas, tables: Tables) 
     if cp.lam_track:
         ref = sample_profile(tables.ref, phase)[:, :3]                       # (2, 3)
         err = jnp.sum(jnp.asarray(cp.track_weights, thetas.dtype) * (thetas - ref) ** 2)
-    off, burst = zero, state.track[4:]
+    nb, _ = _track_sizes(cp)
+    off, burst, agree = zero, state.track[4:4 + nb], state.track[4 + nb:]
+    if cp.lam_emg_agree:
+        agree = agree + st.dt * phase_bins(state.act, phase, int(cp.emg_agree_bins))
     if _reads_emg_mask(cp):
         mask = sample_profile(tables.emg_off, phase)                         # (2, 9)
         if cp.lam_emg:
@@ -385,7 +396,49 @@ def _track_update(st: Statics, state: SimState, strike, thetas, tables: Tables) 
             burst = burst + st.dt * jnp.concatenate([(mask * a).ravel(), ((1.0 - mask) * a).ravel(),
                                                      mask.ravel()])
     t_hs = jnp.where(strike, state.t + st.dt, t_hs)
-    return {"track": jnp.concatenate([t_hs, state.track[2:4] + st.dt * jnp.stack([err, off]), burst])}
+    return {"track": jnp.concatenate([t_hs, state.track[2:4] + st.dt * jnp.stack([err, off]),
+                                      burst, agree])}
+
+
+def phase_bins(act, phase, n_bins: int):
+    """(20 B,) the increment of the EMG agreement term's integrands per unit time
+    (CostParams.lam_emg_agree): each leg's activations (2, 9) placed in the bin
+    b = min(⌊φ_leg B + 10⁻³⌋, B - 1) of its phase (2,), flattened (2 x 9 x B), then each leg's
+    bin indicator (2 x B). (The 10⁻³ of a bin puts a phase that lies on a bin's edge up to
+    float32 round-off, as the left leg's first, 1/2, in the bin that it starts.)"""
+    k = jnp.minimum(jnp.floor(phase * n_bins + 1e-3).astype(jnp.int32), n_bins - 1)
+    hot = jax.nn.one_hot(k, n_bins, dtype=act.dtype)                        # (2, B)
+    return jnp.concatenate([(act[:, :, None] * hot[:, None, :]).ravel(), hot.ravel()])
+
+
+def emg_on_bins(n_bins: int, path=None) -> np.ndarray:
+    """(9, B) Perry 1992's EMG on/off mask (the embedded data/emg_perry1992.csv, or ``path``) at
+    the centres 100 (b + 1/2) / B % of B phase bins (CostParams.lam_emg_agree)."""
+    from .gaitdata import emg_on_mask, load_emg_timing
+
+    return emg_on_mask(load_emg_timing(path), 100.0 * (np.arange(n_bins) + 0.5) / n_bins).astype(np.float64)
+
+
+def emg_disagreement(agree, on, width: float, fraction: float = 0.2):
+    """1 - the soft EMG agreement (CostParams.lam_emg_agree) from ``agree`` (..., 20 B) (the
+    ∫ a dt per leg, muscle and bin, then ∫ dt per leg and bin, as :func:`phase_bins` lays them
+    out) and Perry's on-mask ``on`` (9, B): with p_b = ∫ a dt / ∫ dt in each bin reached
+    (∫ dt > 0), P = max_b p_b, s_b = σ((p_b - f P) / (w P)), it is
+    1 - (1/18) Σ_legs Σ_m mean_{b reached} [o_b s_b + (1 - o_b)(1 - s_b)]. In [0, 1];
+    shape (...)."""
+    n_bins = on.shape[-1]
+    a_int, t_int = jnp.split(agree, [18 * n_bins], axis=-1)
+    a_int = a_int.reshape(a_int.shape[:-1] + (2, 9, n_bins))
+    t_int = t_int.reshape(t_int.shape[:-1] + (2, 1, n_bins))
+    reached = t_int > 0
+    p = jnp.where(reached, a_int / jnp.where(reached, t_int, 1.0), 0.0)
+    peak = jnp.max(p, axis=-1, keepdims=True)
+    s = jax.nn.sigmoid((p - fraction * peak) / (width * peak + 1e-9))
+    o = jnp.asarray(on, p.dtype)
+    hit = o * s + (1.0 - o) * (1.0 - s)
+    n = jnp.maximum(jnp.sum(reached, axis=-1), 1)                          # (..., 2, 1)
+    per = jnp.sum(jnp.where(reached, hit, 0.0), axis=-1) / n                # (..., 2, 9)
+    return 1.0 - jnp.mean(per, axis=(-2, -1))
 
 
 def emg_burst_contrast(burst, t_run, eps):
@@ -596,7 +649,7 @@ def initial_state(st: Statics, params: dict, tables: Tables, q0_legs, qd0_legs, 
         z_strike=jnp.zeros(len(DRIFT_SCALES) if st.costp.lam_drift else 0, dtype),
         drift=jnp.zeros(2, dtype),
         track=(jnp.concatenate([jnp.array([0.0, -0.5 * st.stride_time, 0.0, 0.0], dtype),
-                                jnp.zeros(54 if st.costp.lam_emg_burst else 0, dtype)])
+                                jnp.zeros(sum(_track_sizes(st.costp)), dtype)])
                if _reads_phase(st.costp) else jnp.zeros(0, dtype)),
         alive=jnp.array(True), fallen=jnp.array(False), diverged=jnp.array(False),
         fall_time=jnp.asarray(st.sp.t_final, dtype),
@@ -642,6 +695,7 @@ def _summarize(st: Statics, state: SimState, trajectory) -> Summary:
     # float32 round-off of t_f (Σ dt falls 2.6 ms short of 10 s), and that residue times the
     # barrier at the fall height is not a cost.
     y_tail = jnp.minimum(com[1], st.sp.fall_height_frac * state.y_init)
+    nb, _ = _track_sizes(st.costp)
     rest = jnp.where(state.fallen | state.diverged, st.sp.t_final - state.t, 0.0)
     bar_tail = barrier(y_tail, state.y_init, st.costp) * rest
     return Summary(
@@ -658,8 +712,11 @@ def _summarize(st: Statics, state: SimState, trajectory) -> Summary:
         drift=state.drift[0] / jnp.maximum(state.drift[1], 1.0),
         track_sq=state.track[2] / t_run if st.costp.lam_track else jnp.zeros_like(t_run),
         emg_off=state.track[3] / t_run if st.costp.lam_emg else jnp.zeros_like(t_run),
-        emg_burst=(emg_burst_contrast(state.track[4:], t_run, st.costp.emg_burst_eps)
+        emg_burst=(emg_burst_contrast(state.track[4:4 + nb], t_run, st.costp.emg_burst_eps)
                    if st.costp.lam_emg_burst else jnp.zeros_like(t_run)),
+        emg_disagree=(emg_disagreement(state.track[4 + nb:], emg_on_bins(int(st.costp.emg_agree_bins)),
+                                       st.costp.emg_agree_width)
+                      if st.costp.lam_emg_agree else jnp.zeros_like(t_run)),
         trajectory=trajectory,
     )
 

@@ -39,6 +39,8 @@ class Summary:
                          outside Perry's EMG bursts (CostParams.lam_emg; 0 when off).
       emg_burst:    ()   (1/18) Σ_legs Σ_m ō_m / (ō_m + ī_m + ε), each muscle's mean activation
                          outside its bursts against inside (CostParams.lam_emg_burst; 0 when off).
+      emg_disagree: ()   1 - the soft EMG agreement of each leg's phase-binned mean activations
+                         with Perry's timing (CostParams.lam_emg_agree; 0 when off).
       trajectory:   dict of decimated arrays (time, qpos, act, grf, ...) or None.
     """
 
@@ -63,4 +65,5 @@ class Summary:
     track_sq: jax.Array | float = 0.0
     emg_off: jax.Array | float = 0.0
     emg_burst: jax.Array | float = 0.0
+    emg_disagree: jax.Array | float = 0.0
     trajectory: dict | None = field(default=None)

@@ -93,15 +93,16 @@ def test_track_term_integrates_the_data_error_and_observes_the_rollout():
     base = jconfig.build_config(preset="quick", overrides={"t_final": 0.1, "sim": {"decimation": 1}})
     w = (1.0, 2.0, 3.0)
     sims = [jeval.build_simulator(dataclasses.replace(base, cost=dataclasses.replace(
-        base.cost, lam_track=lam, track_weights=w, lam_drift=lam, lam_emg=lam, lam_emg_burst=lam)))
+        base.cost, lam_track=lam, track_weights=w, lam_drift=lam, lam_emg=lam, lam_emg_burst=lam,
+        lam_emg_agree=lam)))
         for lam in (0.0, 1.0)]
     g = jnp.asarray(base.default_genome(), jnp.float32)[None]
     a, b = (s.evaluate(g, record=True) for s in sims)
     for f in dataclasses.fields(a):
-        if f.name in ("trajectory", "track_sq", "drift", "emg_off", "emg_burst"):
+        if f.name in ("trajectory", "track_sq", "drift", "emg_off", "emg_burst", "emg_disagree"):
             continue
         np.testing.assert_array_equal(np.asarray(getattr(a, f.name)), np.asarray(getattr(b, f.name)), f.name)
-    assert float(a.track_sq[0]) == 0.0 == float(a.emg_off[0]) == float(a.emg_burst[0])
+    assert float(a.track_sq[0]) == 0.0 == float(a.emg_off[0]) == float(a.emg_burst[0]) == float(a.emg_disagree[0])
     assert int(np.asarray(b.heel_strikes).sum()) == 0
     tr = b.trajectory
     t = np.asarray(tr["time"][0], np.float64)                  # t_1 .. t_N (states after each step)
@@ -134,9 +135,15 @@ def test_track_term_integrates_the_data_error_and_observes_the_rollout():
     t0 = np.concatenate([[0.0], t[:-1]])
     timing = load_emg_timing()
     grid = np.arange(101.0)
-    total, ratios = 0.0, []
+    total, ratios, hits = 0.0, [], []
+    B = sim.cost_params.emg_agree_bins
+    centres = 100.0 * (np.arange(B) + 0.5) / B
     for leg, phi0 in enumerate((0.0, 0.5)):
         pct = 100.0 * np.clip(t0 / T + phi0, 0.0, 1.0)
+        # each step's phase bin (a phase on a bin's edge, as the left leg's first, counts in
+        # the bin it starts)
+        k = np.minimum(np.floor(pct / 100.0 * B + 1e-3).astype(int), B - 1)
+        reached = np.unique(k)
         for m, name in enumerate(timing):
             on = np.zeros(101)
             for lo, hi in timing[name]:
@@ -148,6 +155,15 @@ def test_track_term_integrates_the_data_error_and_observes_the_rollout():
             o = dt * np.sum(off * act[:, leg, m]) / max(dt * off.sum(), 1e-9)
             i = dt * np.sum((1 - off) * act[:, leg, m]) / max(t[-1] - dt * off.sum(), 1e-9)
             ratios.append(o / (o + i + sim.cost_params.emg_burst_eps))
+            # the agreement term: the mean activation in each phase bin reached, a sigmoid
+            # about a fifth of its peak, against the mask at the bin's centre
+            p = np.array([act[k == b, leg, m].mean() for b in reached])
+            s = 1.0 / (1.0 + np.exp(-(p - 0.2 * p.max()) / (sim.cost_params.emg_agree_width * p.max())))
+            o_b = np.zeros(B)
+            for lo, hi in timing[name]:
+                o_b[(centres >= lo) & (centres <= hi)] = 1.0
+            o_b = o_b[reached]
+            hits.append(np.mean(o_b * s + (1 - o_b) * (1 - s)))
     want_emg = dt * total / 18 / t[-1]
     assert want_emg > 0
     np.testing.assert_allclose(float(b.emg_off[0]), want_emg, rtol=1e-4)
@@ -155,6 +171,8 @@ def test_track_term_integrates_the_data_error_and_observes_the_rollout():
     # and others from both
     assert 0.05 < float(np.mean(ratios)) < 0.95 and min(ratios) < 0.01 and max(ratios) > 0.99
     np.testing.assert_allclose(float(b.emg_burst[0]), np.mean(ratios), rtol=1e-4)
+    assert 0.05 < 1.0 - np.mean(hits) < 0.95
+    np.testing.assert_allclose(float(b.emg_disagree[0]), 1.0 - np.mean(hits), rtol=1e-4)
 
 
 def test_track_weights_from_toml_and_bad_settings_refused():
@@ -163,9 +181,15 @@ def test_track_weights_from_toml_and_bad_settings_refused():
     assert jconfig.TrainConfig.from_dict(cfg.to_dict()).cost == cfg.cost
     assert jconfig.build_config(overrides={"cost": {"lam_emg": 2}}).cost.lam_emg == 2.0
     assert jconfig.build_config(overrides={"cost": {"lam_emg_burst": 3}}).cost.lam_emg_burst == 3.0
+    c = jconfig.build_config(overrides={"cost": {"lam_emg_agree": 4, "emg_agree_bins": 20}}).cost
+    assert c.lam_emg_agree == 4.0 and c.emg_agree_bins == 20
     for table, needle in (({"lam_track": -1.0}, "lam_track"), ({"lam_emg": -1.0}, "lam_emg"),
                           ({"lam_emg_burst": -1.0}, "lam_emg_burst"),
                           ({"emg_burst_eps": 0.0}, "emg_burst_eps"),
+                          ({"lam_emg_agree": -1.0}, "lam_emg_agree"),
+                          ({"emg_agree_bins": 1}, "emg_agree_bins"),
+                          ({"emg_agree_bins": 2.5}, "emg_agree_bins"),
+                          ({"emg_agree_width": 0.0}, "emg_agree_width"),
                           ({"track_weights": [1.0, 2.0]}, "track_weights"),
                           ({"track_weights": [1.0, -1.0, 0.0]}, "track_weights"),
                           ({"track_weights": "ankle"}, "track_weights")):
@@ -217,3 +241,54 @@ def test_emg_burst_contrast_is_0_in_bursts_half_when_flat_and_free_of_scale():
         np.testing.assert_allclose(c, want, rtol=2e-3)
     assert abs(2 * (0.5 + 1.0) / 18 - want) < 1e-3    # the flat muscle 1/2, the off-only one ~1
     np.testing.assert_allclose(per[1], 4.0 * per[0], rtol=1e-5)
+
+
+def test_emg_agreement_term_tends_to_the_agreement_score_and_is_free_of_scale():
+    """Over one cycle of both legs (the left half a cycle on), the term's soft agreement with a
+    narrow sigmoid is the score of jaxgait.activations.agreement_scores on the same activations
+    sampled finely (to the bins' resolution), whatever the activations' scale; a wide sigmoid
+    moves it off that score; activations that follow Perry's bursts at each leg's own phase
+    score ~1, and would not if a leg were binned at the other leg's phase."""
+    from jaxgait.activations import agreement_scores
+    from jaxgait.gaitdata import emg_on_mask, load_emg_timing
+    from jaxgait.simulation import _track_update, emg_disagreement, emg_on_bins
+
+    T, dt, B = 1.0, 0.001, 100
+    cp = CostParams(lam_emg_agree=1.0, emg_agree_bins=B)
+    St = type("St", (), {"costp": cp, "stride_time": T, "dt": dt})
+    rng = np.random.default_rng(3)
+    centre, width, level = rng.uniform(0, 1, (3, 9)), rng.uniform(0.05, 0.2, 9), rng.uniform(0.02, 0.3, 9)
+    timing = load_emg_timing()
+
+    def bursts(ph):                                   # (9,) a smooth burst per muscle, on a floor
+        d = np.abs((ph - centre[0] + 0.5) % 1.0 - 0.5)
+        return 0.01 + level * np.exp(-0.5 * (d / width) ** 2) + 0.02 * centre[1] * np.cos(2 * np.pi * (ph - centre[2]))
+
+    def perry(ph):                                    # (9,) on in Perry's bursts, a floor elsewhere
+        return 0.01 + 0.5 * emg_on_mask(timing, np.atleast_1d(100.0 * ph))[:, 0]
+
+    def rollout(act_at, scale=1.0):
+        s = type("S", (), {})()
+        s.track = jnp.zeros(4 + 20 * B, jnp.float32).at[1].set(-0.5 * T)
+        for k in range(1000):                         # one cycle of the right leg, t = 0 .. 0.999 s
+            s.t = jnp.asarray(k * dt, jnp.float32)
+            s.act = jnp.asarray(scale * np.stack([act_at((k * dt) % 1.0), act_at((k * dt + 0.5) % 1.0)]), jnp.float32)
+            strike = jnp.asarray([False, k == 499])   # the left leg strikes at 0.5 s
+            s.track = _track_update(St, s, strike, jnp.zeros((2, 3)), None)["track"]
+        return s.track[4:]
+
+    on = emg_on_bins(B)
+    score = lambda agree, w=1e-4: 1.0 - float(emg_disagreement(agree, on, w))   # noqa: E731
+    pct = np.linspace(0.0, 100.0, 2001)
+    want = agreement_scores(np.stack([bursts(p / 100.0) for p in pct]), pct, timing)["mean"]
+    agree = rollout(bursts)
+    got = score(agree)
+    assert 0.3 < want < 0.7 and abs(got - want) < 0.02, (got, want)
+    np.testing.assert_allclose(score(rollout(bursts, 3.0)), got, atol=1e-5)
+    assert abs(score(agree, 5.0) - got) > 0.04
+    agree = rollout(perry)
+    assert score(agree) > 0.98
+    # the left leg's block read at the right leg's phase (its bins shifted by half a cycle)
+    a, t = np.array(agree[:18 * B]).reshape(2, 9, B), np.array(agree[18 * B:]).reshape(2, B)
+    a[1], t[1] = np.roll(a[1], B // 2, axis=-1), np.roll(t[1], B // 2, axis=-1)
+    assert score(jnp.asarray(np.concatenate([a.ravel(), t.ravel()]))) < 0.8
