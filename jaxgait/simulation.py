@@ -366,13 +366,14 @@ def _track_sizes(cp) -> tuple[int, int]:
 
 
 def _track_update(st: Statics, state: SimState, strike, thetas, tables: Tables) -> dict:
-    """``track`` after a step (CostParams.lam_track, lam_emg, lam_emg_burst), at the step's
-    start with φ_leg = clip((t - t_HS,leg) / T_data, 0, 1):
+    """``track`` after a step (CostParams.lam_track, lam_emg, lam_emg_burst, lam_emg_agree), at
+    the step's start with φ_leg = clip((t - t_HS,leg) / T_data, 0, 1):
     ∫track += dt Σ_legs Σ_j w_j (θ_j - θ̄_j(φ_leg))² and ∫emg += dt (1/18) Σ_legs Σ_m
     off_m(φ_leg) a_m (each 0 while its λ is 0); with lam_emg_burst, per leg and muscle (2, 9)
-    each, ∫ off_m a_m dt, ∫ (1 - off_m) a_m dt and ∫ off_m dt += dt × the same at φ_leg; then
+    each, ∫ off_m a_m dt, ∫ (1 - off_m) a_m dt and ∫ off_m dt += dt × the same at φ_leg; with
+    lam_emg_agree, dt × :func:`phase_bins` (each leg's a and time in the bin of φ_leg); then
     each leg's t_HS becomes t + dt at its heel strike. Nothing (the field unchanged, shape (0,))
-    when the three terms are off."""
+    when the four terms are off."""
     cp = st.costp
     if not _reads_phase(cp):
         return {}
