@@ -412,12 +412,18 @@ def phase_bins(act, phase, n_bins: int):
     return jnp.concatenate([(act[:, :, None] * hot[:, None, :]).ravel(), hot.ravel()])
 
 
-def emg_on_bins(n_bins: int, path=None) -> np.ndarray:
-    """(9, B) Perry 1992's EMG on/off mask (the embedded data/emg_perry1992.csv, or ``path``) at
-    the centres 100 (b + 1/2) / B % of B phase bins (CostParams.lam_emg_agree)."""
+def _emg_on(pct, path=None) -> np.ndarray:
+    """(9, N) Perry 1992's EMG on/off mask (the embedded data/emg_perry1992.csv, or ``path``) at
+    the N points ``pct`` (% of the cycle), as float64."""
     from .gaitdata import emg_on_mask, load_emg_timing
 
-    return emg_on_mask(load_emg_timing(path), 100.0 * (np.arange(n_bins) + 0.5) / n_bins).astype(np.float64)
+    return emg_on_mask(load_emg_timing(path), np.asarray(pct, np.float64)).astype(np.float64)
+
+
+def emg_on_bins(n_bins: int, path=None) -> np.ndarray:
+    """(9, B) Perry 1992's EMG on/off mask at the centres 100 (b + 1/2) / B % of B phase bins
+    (``Tables.emg_on_bins``, CostParams.lam_emg_agree)."""
+    return _emg_on(100.0 * (np.arange(n_bins) + 0.5) / n_bins, path)
 
 
 def emg_disagreement(agree, on, width: float, fraction: float = 0.2):
@@ -676,15 +682,14 @@ def initial_state(st: Statics, params: dict, tables: Tables, q0_legs, qd0_legs, 
 # ------------------------------------------------------------------------------------------
 
 def _emg_off_table(dtype, path=None):
-    """Tables.emg_off (101, 9): 1 - Perry 1992's EMG on/off mask (the embedded
-    data/emg_perry1992.csv, or ``path``) at 0, 1, .., 100 % of the cycle (CostParams.lam_emg)."""
-    from .gaitdata import emg_on_mask, load_emg_timing
-
-    on = emg_on_mask(load_emg_timing(path), np.arange(101.0))                # (9, 101)
-    return jnp.asarray(1.0 - on.T.astype(np.float64), dtype)
+    """Tables.emg_off (101, 9): 1 - Perry 1992's EMG on/off mask (:func:`_emg_on`) at 0, 1, ..,
+    100 % of the cycle (CostParams.lam_emg)."""
+    return jnp.asarray(1.0 - _emg_on(np.arange(101.0), path).T, dtype)
 
 
-def _summarize(st: Statics, state: SimState, trajectory) -> Summary:
+def _summarize(st: Statics, state: SimState, trajectory, tables: Tables | None = None) -> Summary:
+    """The rollout's :class:`Summary` from its final ``state``; ``tables`` is read only by the
+    EMG agreement term (``Tables.emg_on_bins``, CostParams.lam_emg_agree)."""
     com = body.trunk_com(st.geom, state.qpos, st.hip_height)
     t_end = jnp.minimum(state.fall_time, st.sp.t_final)
     t_run = jnp.maximum(state.t, st.dt)
@@ -715,8 +720,7 @@ def _summarize(st: Statics, state: SimState, trajectory) -> Summary:
         emg_off=state.track[3] / t_run if st.costp.lam_emg else jnp.zeros_like(t_run),
         emg_burst=(emg_burst_contrast(state.track[4:4 + nb], t_run, st.costp.emg_burst_eps)
                    if st.costp.lam_emg_burst else jnp.zeros_like(t_run)),
-        emg_disagree=(emg_disagreement(state.track[4 + nb:], emg_on_bins(int(st.costp.emg_agree_bins)),
-                                       st.costp.emg_agree_width)
+        emg_disagree=(emg_disagreement(state.track[4 + nb:], tables.emg_on_bins, st.costp.emg_agree_width)
                       if st.costp.lam_emg_agree else jnp.zeros_like(t_run)),
         trajectory=trajectory,
     )
@@ -751,7 +755,7 @@ def rollout_one(st: Statics, mx, data0, genome, tables: Tables, q0_legs, qd0_leg
             state = _checkpointed(one, state, n_steps // n, st.sp.remat_chunk // n)
         else:
             state, _ = jax.lax.scan(one, state, None, length=n_steps // n, unroll=st.sp.unroll_body)
-        return _summarize(st, state, None)
+        return _summarize(st, state, None, tables)
 
     dec = st.sp.decimation // n
     n_rec = n_steps // (dec * n)
@@ -764,7 +768,7 @@ def rollout_one(st: Statics, mx, data0, genome, tables: Tables, q0_legs, qd0_leg
         return state, frame
 
     state, traj = jax.lax.scan(outer, state, None, length=n_rec)
-    return _summarize(st, state, traj)
+    return _summarize(st, state, traj, tables)
 
 
 def _horizon_fraction(out: Summary, t_final: float):
@@ -892,7 +896,9 @@ class Simulator:
         self.tables = Tables(
             profile=jnp.asarray(self.feedforward, dtype),
             ref=jnp.asarray(np.concatenate([legs.angles[0], legs.velocities[0], legs.torques[0]], axis=1), dtype),
-            emg_off=_emg_off_table(dtype) if _reads_emg_mask(cost_params) else None)
+            emg_off=_emg_off_table(dtype) if _reads_emg_mask(cost_params) else None,
+            emg_on_bins=(jnp.asarray(emg_on_bins(int(cost_params.emg_agree_bins)), dtype)
+                         if cost_params.lam_emg_agree else None))
         self._q0 = jnp.asarray(np.stack([legs.angles[0, 0], legs.angles[0, half]]), dtype)
         self._qd0 = jnp.asarray(np.stack([legs.velocities[0, 0], legs.velocities[0, half]]), dtype)
         #: Genome length: the controller's genes (ControllerSpec.layout).

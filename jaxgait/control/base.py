@@ -73,11 +73,14 @@ class Tables:
     ref:     (T, 9) the data's right-leg joint angles (rad), velocities (rad/s), moments (N·m).
     emg_off: (101, 9) 1 - the EMG on/off mask of each muscle at 0, 1, .., 100 % of the cycle
              (Perry 1992; CostParams.lam_emg), or None where no term reads it.
+    emg_on_bins: (9, B) the same mask (not inverted) at the centres of B phase bins
+             (CostParams.lam_emg_agree), or None where that term is off.
     """
 
     profile: jax.Array
     ref: jax.Array
     emg_off: jax.Array | None = None
+    emg_on_bins: jax.Array | None = None
 
 
 @jax.tree_util.register_dataclass
