@@ -353,7 +353,7 @@ def evaluate_result(out_dir, seconds: float | None = None, *, push: dict | None 
     t = cfg.sim.t_final if seconds is None else float(seconds)
     sim = build_simulator(cfg, load_gait_data(cfg.run.data), t_final=t, sim_overrides=push)
     summary = recorded_rollout(sim, s[None], speed_factor=speed_factor, dpitch=dpitch)
-    if sim.sim_params.robust_samples <= 1 and speed_factor == 1.0 and dpitch == 0.0:
+    if sim.cost_is_one_rollout and speed_factor == 1.0 and dpitch == 0.0:
         robust = None                                 # one sample: the robust cost is this rollout's
     else:
         robust = float(np.asarray(sim.cost(jnp.asarray(s, jnp.float32)[None]))[0])

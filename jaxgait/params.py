@@ -762,6 +762,17 @@ class SimParams:
     robust_push: float = 0.0
     robust_push_t0: float = 5.0
     robust_push_duration: float = 0.2
+    #: Round-off replicas [not in paper]: each genome s is also rolled out as R - 1 copies
+    #: s ⊙ (1 + ε z_r), z_r ~ N(0, I) drawn once (``Simulator.replica_offsets``, seed
+    #: REPLICA_SEED), ε = robust_replica_jitter, each under every one of the robust_samples
+    #: perturbations; the R × K costs are reduced together by ``robust_reduce``. A 10⁻⁶ change
+    #: of the genes moves a walker's rollout as much as float32 round-off does (a batch of
+    #: another size, another host: docs/results.md §0.5, §0.36), so a search whose cost sees R
+    #: such copies prefers genomes that walk whichever way the last bits fall, instead of the
+    #: luckiest draw. It is the replica test of ``evaluate --replicas`` (ε 10⁻⁶) put in the cost,
+    #: with other draws (another seed) so that the test stays a held-out check. 1 = off.
+    robust_replicas: int = 1
+    robust_replica_jitter: float = 1e-6
     #: Perturbation test [not in paper] (issue 10 §5, ``evaluate --push N,T0,DURATION``): a
     #: horizontal force ``push_force`` (N, + forward) on the trunk COM from ``push_t0`` (s) for
     #: ``push_duration`` (s). 0 N = off.
@@ -787,7 +798,8 @@ class SimParams:
         robust_reduce, robust_design), a robust push without a valid window, or a ``substeps``
         that is not an integer >= 1 or, when > 1, is not with the implicit integrator or does not
         divide t_final / dt, ``decimation``, ``chunk`` and ``remat_chunk`` (an integer >= 0).
-        Also: t_final > 0, 0 < dt <= DT_MAX, dt <= t_final, 1 <= robust_samples <= 64. Called by the config's validation,
+        Also: t_final > 0, 0 < dt <= DT_MAX, dt <= t_final, 1 <= robust_samples <= 64,
+        1 <= robust_replicas <= 64, 0 <= robust_replica_jitter <= 0.1. Called by the config's validation,
         ``evaluate`` and the Simulator (the one place these are checked)."""
         if not (math.isfinite(self.t_final) and self.t_final > 0):
             raise ValueError(f"t_final must be > 0 s, got {self.t_final}")
@@ -802,6 +814,11 @@ class SimParams:
                 raise ValueError(f"sim.{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
         if not 1 <= self.robust_samples <= 64:
             raise ValueError(f"sim.robust_samples must be in 1..64, got {self.robust_samples}")
+        r = self.robust_replicas
+        if isinstance(r, bool) or not isinstance(r, int) or not 1 <= r <= 64:
+            raise ValueError(f"sim.robust_replicas must be an integer in 1..64, got {r!r}")
+        if not (math.isfinite(self.robust_replica_jitter) and 0 <= self.robust_replica_jitter <= 0.1):
+            raise ValueError(f"sim.robust_replica_jitter must be in [0, 0.1], got {self.robust_replica_jitter}")
         if self.robust_push and not (self.robust_push_t0 >= 0 and self.robust_push_duration > 0):
             raise ValueError("sim.robust_push_t0 must be >= 0 s and sim.robust_push_duration > 0 s")
         u = self.unroll_body

@@ -86,7 +86,7 @@ def validate(sim, X: np.ndarray) -> dict:
     from .cost import cost
     s = jnp.asarray(X, jnp.float32)
     out = sim.evaluate(s)
-    if sim.sim_params.robust_samples <= 1:            # the cost is this rollout's
+    if sim.cost_is_one_rollout:                       # the cost is this rollout's
         c = np.asarray(cost(out, sim.l_dist, sim.cost_params), np.float64)
     else:
         c = np.asarray(sim.cost(s), np.float64)

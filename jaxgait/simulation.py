@@ -140,6 +140,11 @@ def _build(spec: ControllerSpec) -> Composite:
 #: (tests/test_regression.py, paper_s_quick) across a stick-slip bifurcation.
 JACOBIAN_BY_JACFWD = True
 
+#: Seed of the round-off replicas' draws (SimParams.robust_replicas, Simulator.replica_offsets):
+#: not evaluate's replica seed (0), so that ``evaluate --replicas`` tests other draws than the
+#: search saw.
+REPLICA_SEED = 1
+
 
 def _contact_kinematics(st: Statics, qpos, qvel):
     """Contact points (4, 2), their velocities J q̇ (4, 2) and the Jacobian J (4, 2, 9)
@@ -944,25 +949,46 @@ class Simulator:
         return (jnp.asarray(fv, self.dtype), jnp.asarray(dp, self.dtype), jnp.asarray(push, self.dtype))
 
     @property
+    def cost_is_one_rollout(self) -> bool:
+        """True when :meth:`cost` is the nominal rollout's cost alone (robust_samples = 1 and
+        robust_replicas = 1), so that callers may take it from a recorded rollout."""
+        return self.sim_params.robust_samples <= 1 and self.sim_params.robust_replicas <= 1
+
+    @property
     def _robust_pushes(self) -> bool:
         return self.sim_params.robust_design == "axes" and bool(self.sim_params.robust_push)
 
+    def replica_offsets(self) -> np.ndarray:
+        """(R, genome_dim) relative offsets ε z_r of SimParams.robust_replicas: row 0 is 0 (the
+        genome itself), rows 1.. are ε N(0, I) draws of ``np.random.default_rng(REPLICA_SEED)``;
+        replica r of genome s is s ⊙ (1 + offsets[r])."""
+        sp = self.sim_params
+        R = int(sp.robust_replicas)
+        z = np.random.default_rng(REPLICA_SEED).standard_normal((R - 1, self.genome_size))
+        return np.concatenate([np.zeros((1, self.genome_size)), sp.robust_replica_jitter * z])
+
     def _cost_impl(self, s_batch, early_exit=False, with_horizon=False):
         s_batch = s_batch.astype(self.dtype)
-        if self.sim_params.robust_samples <= 1:
+        sp = self.sim_params
+        P, R = s_batch.shape[0], int(sp.robust_replicas)
+        if R > 1:                                    # (P·R, G): each genome's replicas in a row
+            rel = jnp.asarray(1.0 + self.replica_offsets(), self.dtype)
+            s_batch = (s_batch[:, None, :] * rel[None]).reshape(P * R, -1)
+        if sp.robust_samples <= 1:
             out = jax.vmap(lambda s: self._rollout(s, early_exit=early_exit))(s_batch)
-            c = cost_fn(out, self.l_dist, self.cost_params)
-            return (c, _horizon_fraction(out, self.t_final)) if with_horizon else c
-        # Robustness (SimParams.robust_samples): vmap over individual × perturbation, reduce per
-        # individual.
-        fv, dp, push = self._perturbations()
-        if not self._robust_pushes:
-            push = None                              # SimParams.push_* (static) for every sample
-        f_k = jax.vmap(lambda s, fvk, dpk, pk: self._rollout(s, fvk, dpk, early_exit=early_exit, push=pk),
-                       in_axes=(None, 0, 0, None if push is None else 0))
-        out = jax.vmap(lambda s: f_k(s, fv, dp, push))(s_batch)        # leading (P, K)
-        c = cost_fn(out, self.l_dist, self.cost_params)
-        c = jnp.max(c, axis=1) if self.sim_params.robust_reduce == "max" else jnp.mean(c, axis=1)
+        else:
+            # Robustness (SimParams.robust_samples): vmap over individual × perturbation.
+            fv, dp, push = self._perturbations()
+            if not self._robust_pushes:
+                push = None                          # SimParams.push_* (static) for every sample
+            f_k = jax.vmap(lambda s, fvk, dpk, pk: self._rollout(s, fvk, dpk, early_exit=early_exit, push=pk),
+                           in_axes=(None, 0, 0, None if push is None else 0))
+            out = jax.vmap(lambda s: f_k(s, fv, dp, push))(s_batch)    # leading (P·R, K)
+        c = cost_fn(out, self.l_dist, self.cost_params).reshape(P, -1)   # (P, R·K)
+        if c.shape[1] > 1:                           # reduced over replicas × perturbations
+            c = jnp.max(c, axis=1) if sp.robust_reduce == "max" else jnp.mean(c, axis=1)
+        else:
+            c = c[:, 0]
         return (c, _horizon_fraction(out, self.t_final)) if with_horizon else c
 
     # public API -----------------------------------------------------------------------------
@@ -982,8 +1008,8 @@ class Simulator:
                               dpitch=jnp.asarray(dpitch, self.dtype))
 
     def cost(self, s_batch):
-        """(P,) finite costs C (:mod:`jaxgait.cost`), robust over SimParams.robust_samples;
-        jitted, with the early exit (not reverse-differentiable: use :meth:`cost_fn`)."""
+        """(P,) finite costs C (:mod:`jaxgait.cost`), robust over SimParams.robust_samples
+        and robust_replicas (P · R · K rollouts in one batch); jitted, with the early exit (not reverse-differentiable: use :meth:`cost_fn`)."""
         return self._cost(self._check(s_batch))
 
     def cost_fn(self, early_exit: bool = False, with_horizon: bool = False):

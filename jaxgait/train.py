@@ -469,7 +469,7 @@ def rollout_best_and_paper(sim, best_s, paper_genome):
         s = np.asarray(g, np.float32)[None]
         summary = recorded_rollout(sim, s)
         m = run_metrics(summary, sim, 0)
-        c = (m["cost_nominal"] if sim.sim_params.robust_samples <= 1     # one sample: the rollout's
+        c = (m["cost_nominal"] if sim.cost_is_one_rollout               # one sample: the rollout's
              else float(np.asarray(sim.cost(jnp.asarray(s)), np.float64)[0]))
         m["cost_robust"] = None if c is None or not np.isfinite(c) else float(c)
         out.append((summary, m))

@@ -196,6 +196,8 @@ def test_committed_flat_result_loads_to_its_recorded_values(run):
     ('[run]\ndevices = 0\n', "run.devices must be >= 1"),
     ('[sim]\nrobust_samples = 65\n', "sim.robust_samples must be in 1..64"),
     ('robust_samples = 65\n', "robust_samples must be in 1..64"),
+    ('[sim]\nrobust_replicas = 0\n', "sim.robust_replicas must be an integer in 1..64"),
+    ('[sim]\nrobust_replica_jitter = -1e-6\n', "sim.robust_replica_jitter must be in [0, 0.1]"),
     ('[search]\noptimizer = "pso"\n', "search.optimizer must be one of"),
     ('[search]\npopulation = "many"\n', "search.population must be an integer"),
 ])

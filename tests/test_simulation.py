@@ -430,6 +430,32 @@ def test_robust_axes_design_is_the_perturbation_test_and_its_pushes_reach_their_
     assert x_push - x_none > 0.01, (x_push, x_none)
 
 
+def test_round_off_replicas_are_jittered_copies_whose_costs_the_cost_reduces_per_genome():
+    """SimParams.robust_replicas = R: the cost of each genome is the ``robust_reduce`` of the
+    costs of its R copies s ⊙ (1 + ε z_r) (row 0 the genome itself), each rolled out as its own
+    individual: here the mean, against the costs of the same copies' nominal rollouts from
+    ``evaluate`` (another program, so to float32 round-off). The copies really differ (their
+    costs spread far beyond that round-off), the offsets have the size ε asked for, and they
+    are not the draws of ``evaluate --replicas`` (seed 0), which stay a held-out test."""
+    from jaxgait.evaluate import replica_fall_times  # noqa: F401  (its draws: seed 0)
+    eps, R = 1e-2, 3
+    sim = S.Simulator(sim_params=SimParams(t_final=0.1, robust_replicas=R, robust_replica_jitter=eps,
+                                           robust_reduce="mean"))
+    assert not sim.cost_is_one_rollout
+    off = sim.replica_offsets()
+    assert off.shape == (R, PAPER_S.size) and not off[0].any()
+    assert 0.3 * eps < np.std(off[1:]) < 3 * eps
+    assert not np.allclose(off[1:] / eps, np.random.default_rng(0).standard_normal((R - 1, PAPER_S.size)))
+    genomes = np.stack([PAPER_S, 1.05 * PAPER_S])
+    got = np.asarray(sim.cost(jnp.asarray(genomes)), np.float64)
+    copies = (genomes[:, None, :] * (1.0 + off[None])).reshape(2 * R, -1).astype(np.float32)
+    each = np.asarray(cost_of(sim.evaluate(jnp.asarray(copies)), sim.l_dist, sim.cost_params),
+                      np.float64).reshape(2, R)
+    np.testing.assert_allclose(got, each.mean(axis=1), rtol=2e-5)
+    assert np.all(np.ptp(each, axis=1) > 1e-4 * np.abs(each).mean(axis=1)), each   # 5× the rtol
+    assert abs(got[1] - got[0]) > 1e-3 * abs(got[0])                               # per genome
+
+
 def test_multirate_body_step_holds_the_rigid_terms_to_first_order():
     """Multi-rate stepping (SimParams.substeps = N, :func:`simulation.body_step`): M and the
     bias forces b are taken once at the start of a body step and held over its N sub-steps.
