@@ -1009,7 +1009,8 @@ class Simulator:
 
     def cost(self, s_batch):
         """(P,) finite costs C (:mod:`jaxgait.cost`), robust over SimParams.robust_samples
-        and robust_replicas (P · R · K rollouts in one batch); jitted, with the early exit (not reverse-differentiable: use :meth:`cost_fn`)."""
+        and robust_replicas (P · R · K rollouts in one batch); jitted, with the early exit
+        (not reverse-differentiable: use :meth:`cost_fn`)."""
         return self._cost(self._check(s_batch))
 
     def cost_fn(self, early_exit: bool = False, with_horizon: bool = False):

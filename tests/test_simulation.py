@@ -437,7 +437,6 @@ def test_round_off_replicas_are_jittered_copies_whose_costs_the_cost_reduces_per
     ``evaluate`` (another program, so to float32 round-off). The copies really differ (their
     costs spread far beyond that round-off), the offsets have the size ε asked for, and they
     are not the draws of ``evaluate --replicas`` (seed 0), which stay a held-out test."""
-    from jaxgait.evaluate import replica_fall_times  # noqa: F401  (its draws: seed 0)
     eps, R = 1e-2, 3
     sim = S.Simulator(sim_params=SimParams(t_final=0.1, robust_replicas=R, robust_replica_jitter=eps,
                                            robust_reduce="mean"))
@@ -445,6 +444,7 @@ def test_round_off_replicas_are_jittered_copies_whose_costs_the_cost_reduces_per
     off = sim.replica_offsets()
     assert off.shape == (R, PAPER_S.size) and not off[0].any()
     assert 0.3 * eps < np.std(off[1:]) < 3 * eps
+    # evaluate.replica_fall_times draws from default_rng(0)
     assert not np.allclose(off[1:] / eps, np.random.default_rng(0).standard_normal((R - 1, PAPER_S.size)))
     genomes = np.stack([PAPER_S, 1.05 * PAPER_S])
     got = np.asarray(sim.cost(jnp.asarray(genomes)), np.float64)
