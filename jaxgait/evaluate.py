@@ -61,6 +61,7 @@ import numpy as np
 from . import compile_cache
 from .config import ConfigError, TrainConfig
 from .io import read_json
+from .params import REPLICA_JITTER, TEST_REPLICA_SEED
 
 PROG = "jaxgait.evaluate"
 
@@ -325,11 +326,8 @@ def parse_push(text: str) -> dict:
     return {"push_force": force, "push_t0": t0, "push_duration": dur}
 
 
-REPLICA_JITTER = 1e-6
-
-
-def replica_fall_times(sim, genome, n: int, *, rel_jitter: float = REPLICA_JITTER, seed: int = 0,
-                       speed_factor: float = 1.0, dpitch: float = 0.0) -> dict:
+def replica_fall_times(sim, genome, n: int, *, rel_jitter: float = REPLICA_JITTER,
+                       seed: int = TEST_REPLICA_SEED, speed_factor: float = 1.0, dpitch: float = 0.0) -> dict:
     """Fall times of ``n`` rollouts of ``genome`` (each gene × (1 + rel_jitter z), z ~ N(0, 1))
     in one batch: how far round-off-sized differences move the fall of this gait."""
     import jax.numpy as jnp

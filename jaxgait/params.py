@@ -683,6 +683,15 @@ class CostParams:
         return self
 
 
+#: Relative size ε of a round-off replica's gene change (``evaluate --replicas`` and
+#: SimParams.robust_replica_jitter): 10⁻⁶ moves a walker's rollout as much as float32 round-off
+#: does (docs/results.md §0.5).
+REPLICA_JITTER = 1e-6
+#: Seed of ``evaluate --replicas``' draws (the robustness test's replicas); the search's replicas
+#: draw from another (``simulation.REPLICA_SEED``), so that the test stays held out.
+TEST_REPLICA_SEED = 0
+
+
 @dataclass(frozen=True)
 class SimParams:
     """Integration and safety settings of the rollout (see :mod:`jaxgait.simulation`)."""
@@ -772,7 +781,7 @@ class SimParams:
     #: luckiest draw. It is the replica test of ``evaluate --replicas`` (ε 10⁻⁶) put in the cost,
     #: with other draws (another seed) so that the test stays a held-out check. 1 = off.
     robust_replicas: int = 1
-    robust_replica_jitter: float = 1e-6
+    robust_replica_jitter: float = REPLICA_JITTER
     #: Perturbation test [not in paper] (issue 10 §5, ``evaluate --push N,T0,DURATION``): a
     #: horizontal force ``push_force`` (N, + forward) on the trunk COM from ``push_t0`` (s) for
     #: ``push_duration`` (s). 0 N = off.

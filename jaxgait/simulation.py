@@ -141,8 +141,8 @@ def _build(spec: ControllerSpec) -> Composite:
 JACOBIAN_BY_JACFWD = True
 
 #: Seed of the round-off replicas' draws (SimParams.robust_replicas, Simulator.replica_offsets):
-#: not evaluate's replica seed (0), so that ``evaluate --replicas`` tests other draws than the
-#: search saw.
+#: not params.TEST_REPLICA_SEED (``evaluate --replicas``), so that the test draws other copies
+#: than the search saw.
 REPLICA_SEED = 1
 
 
@@ -985,10 +985,7 @@ class Simulator:
                            in_axes=(None, 0, 0, None if push is None else 0))
             out = jax.vmap(lambda s: f_k(s, fv, dp, push))(s_batch)    # leading (P·R, K)
         c = cost_fn(out, self.l_dist, self.cost_params).reshape(P, -1)   # (P, R·K)
-        if c.shape[1] > 1:                           # reduced over replicas × perturbations
-            c = jnp.max(c, axis=1) if sp.robust_reduce == "max" else jnp.mean(c, axis=1)
-        else:
-            c = c[:, 0]
+        c = jnp.max(c, axis=1) if sp.robust_reduce == "max" else jnp.mean(c, axis=1)   # exact for R·K = 1
         return (c, _horizon_fraction(out, self.t_final)) if with_horizon else c
 
     # public API -----------------------------------------------------------------------------

@@ -444,8 +444,9 @@ def test_round_off_replicas_are_jittered_copies_whose_costs_the_cost_reduces_per
     off = sim.replica_offsets()
     assert off.shape == (R, PAPER_S.size) and not off[0].any()
     assert 0.3 * eps < np.std(off[1:]) < 3 * eps
-    # evaluate.replica_fall_times draws from default_rng(0)
-    assert not np.allclose(off[1:] / eps, np.random.default_rng(0).standard_normal((R - 1, PAPER_S.size)))
+    from jaxgait.params import TEST_REPLICA_SEED          # evaluate --replicas' draws
+    test_z = np.random.default_rng(TEST_REPLICA_SEED).standard_normal((R - 1, PAPER_S.size))
+    assert not np.allclose(off[1:] / eps, test_z)
     genomes = np.stack([PAPER_S, 1.05 * PAPER_S])
     got = np.asarray(sim.cost(jnp.asarray(genomes)), np.float64)
     copies = (genomes[:, None, :] * (1.0 + off[None])).reshape(2 * R, -1).astype(np.float32)
