@@ -8,8 +8,10 @@ correlations, EMG agreement per muscle). All variants run in one batch.
 
 A VARIANT is ``base`` (the run's genome) or comma-separated ``GENE=VALUE`` / ``GENE*=FACTOR``
 changes, e.g. ``c0_stance_RF=0,c0_stance_BFSH=0`` or ``c0_swing_GAS*=0.5``. ``--config`` scores
-the genome under another config with the same genes (its cost and rollouts; e.g. a search's
-config before it is run); ``--seconds`` sets the nominal rollout's length (default: the
+the genome under another config (its cost and rollouts; e.g. a search's config before it is
+run); where that config's genes differ from the run's, the genome is laid out as ``train
+--init-from RUN_DIR`` would start it (the run's values by name, the other genes at the config's
+values or defaults), so a new controller part can be probed from a saved walker; ``--seconds`` sets the nominal rollout's length (default: the
 config's t_final). One line per variant on stdout; ``--out`` writes them all as JSON;
 ``--write DIR`` (one variant only) also writes DIR/result.json with that variant's genome as
 ``best_s`` and the scored config, a start for ``train --init-from`` or a run for ``evaluate`` /
@@ -66,13 +68,15 @@ def main(argv=None) -> int:
     from jaxgait import evaluate as ev
     from jaxgait.config import ConfigError, build_config, load_config_file
     from jaxgait.io import atomic_write_json
+    from jaxgait.train import UsageError, seeded_from
 
     _, genome, cfg = ev.read_run(PROG, a.run)
     try:
         if a.config is not None:
             other = build_config(file_values=load_config_file(a.config), source=a.config)
-            if other.genes != cfg.genes:
-                raise ValueError(f"{a.config} has other genes than {a.run}")
+            if other.genes != cfg.genes:            # the run's values by name, the rest the config's
+                other = seeded_from(other, Path(a.run))
+                genome = other.controller.default_genome()
             cfg = other
         if a.write is not None and (len(a.variants) != 1 or (Path(a.write) / "result.json").exists()):
             raise ValueError("--write needs exactly one variant and a DIR without a result.json")
@@ -83,7 +87,7 @@ def main(argv=None) -> int:
         out = np.flatnonzero(np.any((genomes < lo) | (genomes > hi), axis=1))
         if out.size:
             raise ValueError(f"variant {a.variants[out[0]]!r} leaves the genes' bounds")
-    except (ValueError, ConfigError, OSError) as e:
+    except (ValueError, ConfigError, OSError, UsageError) as e:
         print(f"{PROG}: error: {str(e).splitlines()[0]}", file=sys.stderr)
         return 2
     gait = ev.load_gait_data(cfg.run.data)

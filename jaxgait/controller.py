@@ -51,16 +51,19 @@ from .params import PHASE_HOLD
 def _part_classes():
     from .control.force import ForceFeedback
     from .control.initial import InitialState
+    from .control.landing import Landing
     from .control.paper import FeedForward, TrunkPD
     from .control.prestim import PreStim
     from .control.reserve import Reserve
     from .control.reflex import Reflex
     from .control.tracking import Tracking
     return {"feedforward": FeedForward, "trunk": TrunkPD, "tracking": Tracking, "reserve": Reserve,
-            "reflex": Reflex, "initial": InitialState, "prestim": PreStim, "force": ForceFeedback}
+            "reflex": Reflex, "initial": InitialState, "prestim": PreStim, "force": ForceFeedback,
+            "landing": Landing}
 
 
-PARTS = ("feedforward", "trunk", "tracking", "reserve", "reflex", "initial", "prestim", "force")
+PARTS = ("feedforward", "trunk", "tracking", "reserve", "reflex", "initial", "prestim", "force",
+         "landing")
 
 
 def _freeze(d) -> tuple:

@@ -288,3 +288,68 @@ def test_prestim_layout_moves_the_shared_prestimulations_without_changing_the_ex
         np.testing.assert_allclose(diff, 0.0, atol=1e-6)
     with pytest.raises(ValueError, match="zero"):
         layout.relayout(cfg.to_dict(), vals, zero=("c0_stance_HFL",))
+
+
+def test_landing_position_is_the_ankle_ahead_of_the_hip_of_the_body_in_leg_lengths():
+    """ankle_ahead equals (ankle x - hip x) / (thigh + shank) of the body's own forward
+    kinematics (body.leg_points) over postures of gait; the two segments differ by 0.2 % in
+    length ([W09] 0.245 H and 0.246 H), which bounds the difference."""
+    from jaxgait import body
+    from jaxgait.control.landing import ankle_ahead
+    g = body.geometry()
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = np.zeros(9)
+        q[2] = rng.uniform(-0.3, 0.3)                       # trunk pitch
+        q[[3, 6]] = rng.uniform(-0.4, 0.6, 2)               # hips
+        q[[4, 7]] = rng.uniform(0.0, 1.2, 2)                # knees
+        q[[5, 8]] = rng.uniform(-0.3, 0.3, 2)               # ankles
+        pts = body.leg_points(g, jnp.asarray(q), 1.0)
+        fk = (np.asarray(pts["ankle"])[:, 0] - np.asarray(pts["hip"])[:, 0]) / (g.l_thigh + g.l_shank)
+        s = sensors(theta=jnp.asarray(q[3:].reshape(2, 3)), pitch=jnp.asarray(q[2]))
+        np.testing.assert_allclose(np.asarray(ankle_ahead(s)), fk, atol=2e-3)
+        assert np.max(np.abs(fk)) > 0.05                    # the postures do move the ankle
+
+
+def test_landing_state_latches_from_the_threshold_until_touchdown_and_adds_its_constants():
+    from jaxgait.control.landing import Landing
+    part = Landing(muscles=("HAM", "vasti"))
+    assert [p.name for p in part.params] == ["land_pos", "c0_land_HAM", "c0_land_VAS"]
+    assert all(p.default == 0.0 and p.lo < 0.0 < p.hi for p in part.params)
+    p = {"land_pos": jnp.asarray(0.1), "c0_land_HAM": jnp.asarray(0.2), "c0_land_VAS": jnp.asarray(-0.05)}
+
+    def at(hip, contact):        # both legs at the same hip angle, knee straight, no pitch
+        th = jnp.zeros((2, 3)).at[:, 0].set(jnp.asarray(hip))
+        return sensors(theta=th, pitch=jnp.asarray(0.0), contact=jnp.asarray(contact))
+
+    # right leg: swing below (x = sin 0.05), past (sin 0.3), back below, touchdown, swing below;
+    # left leg loaded throughout
+    hips = ([0.05, 0.05], [0.3, 0.3], [0.05, 0.05], [0.05, 0.05], [0.05, 0.05])
+    contacts = ([False, True], [False, True], [False, True], [True, True], [False, True])
+    expect = [False, True, True, False, False]
+    s0 = at(hips[0], contacts[0])
+    state = part.init(p, s0, ENV)
+    seen = []
+    for hip, c in zip(hips, contacts):
+        state, d = part.step(p, state, at(hip, c), ENV)
+        u = np.asarray(d.u)
+        seen.append(bool(np.asarray(state)[0]))
+        assert not bool(np.asarray(state)[1])                         # a loaded leg never lands
+        want = np.zeros((2, 9))
+        if seen[-1]:
+            want[0, 7], want[0, 3] = 0.2, -0.05                       # HAM = 7, VAS = 3
+        np.testing.assert_allclose(u, want, atol=1e-7)
+        assert np.all(np.asarray(d.tau) == 0.0)
+    assert seen == expect
+    # an unloaded leg already past the threshold starts in the state (SCONE's first update)
+    assert np.asarray(part.init(p, at([0.3, 0.3], [False, True]), ENV)).tolist() == [True, False]
+    # at the defaults the part adds nothing to the reflex
+    spec = ControllerSpec.from_dict({"parts": ["reflex", "landing"], "genes": "ALL"})
+    pd = spec.param_dict(jnp.asarray(spec.default_genome(), jnp.float32))
+    s, tb = at([0.5, 0.05], [False, True]), tables()
+    both, r = spec.build(), Reflex()
+    _, d_both = both.step(pd, both.init(pd, s, ENV, tb), s, ENV, tb)
+    _, d_r = r.step(pd, r.init(pd, s, ENV, tb), s, ENV, tb)
+    assert np.array_equal(np.asarray(d_both.u), np.asarray(d_r.u))
+    with pytest.raises(ValueError):
+        Landing(muscles=("HAM", "hamstrings"))
