@@ -14,7 +14,9 @@ A controller is a composition (:class:`jaxgait.control.base.Composite`) of parts
 * ``prestim``: per-muscle constant excitations in stance and swing (after SCONE's per-state
   C0), :mod:`jaxgait.control.prestim`;
 * ``force``: stance force feedback on chosen muscles (TA by default; after SCONE's two-state
-  controller), :mod:`jaxgait.control.force`.
+  controller), :mod:`jaxgait.control.force`;
+* ``landing``: constant excitations in a latched late-swing state (after SCONE's
+  ``GaitStateController`` Landing state), :mod:`jaxgait.control.landing`.
 
 plus a gait clock (:mod:`jaxgait.control.clock`: ``free`` | ``reset`` | ``sync``).
 
