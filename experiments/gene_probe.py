@@ -12,10 +12,11 @@ the genome under another config (its cost and rollouts; e.g. a search's config b
 run); where that config's genes differ from the run's, the genome is laid out as ``train
 --init-from RUN_DIR`` would start it (the run's values by name, the other genes at the config's
 values or defaults), so a new controller part can be probed from a saved walker; ``--seconds``
-sets the nominal rollout's length (default: the config's t_final). One line per variant on stdout; ``--out`` writes them all as JSON;
-``--write DIR`` (one variant only) also writes DIR/result.json with that variant's genome as
-``best_s`` and the scored config, a start for ``train --init-from`` or a run for ``evaluate`` /
-``experiments/robustness.sh`` (``derived_from`` names RUN_DIR and the variant).
+sets the nominal rollout's length (default: the config's t_final). One line per variant on
+stdout; ``--out`` writes them all as JSON; ``--write DIR`` (one variant only) also writes
+DIR/result.json with that variant's genome as ``best_s`` and the scored config, a start for
+``train --init-from`` or a run for ``evaluate`` / ``experiments/robustness.sh``
+(``derived_from`` names RUN_DIR and the variant).
 """
 from __future__ import annotations
 
