@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Issue 12 §3 (CPU): the code of the day issue 12 was filed (8659b85, whose default run was the
+# `walk` preset) against today's code on that same job, back to back on one machine, with bare
+# mjx.step's rate at batch 64 before and after. Three runs, each from a cold start (no compile
+# cache: the old code had none):
+#   old    8659b85 `python -m jaxgait.train` (= walk)
+#   plain  today's `python -m jaxgait.train --preset walk` (MJX every step of dt, LU: the preset
+#          as saved runs re-simulate it)
+#   fast   today's `--config experiments/configs/walk_multirate.toml` (the walk job with the
+#          default run's step: substeps 4, body-rate bookkeeping, Gauss–Jordan)
+# Usage: bash experiments/cpu_vs_filing.sh OUT   (OUT gets times.txt, the three runs' result.json
+# and train logs; the old code is checked out in a temporary git worktree)
+set -eu
+out=$(realpath -m "$1"); mkdir -p "$out"
+repo=$(cd "$(dirname "$0")/.." && pwd)
+old=$(mktemp -d); trap 'git -C "$repo" worktree remove --force "$old" >/dev/null 2>&1 || true' EXIT
+git -C "$repo" worktree add -f -q "$old" 8659b85
+export JAXGAIT_COMPILE_CACHE=off JAX_PLATFORMS=cpu
+bare() { (cd "$repo" && python experiments/gpu_bare_step.py 64) | tail -1 >> "$out/times.txt"; }
+run() {  # name dir args...
+  local name=$1 dir=$2; shift 2
+  local t0=$(date +%s.%N)
+  (cd "$dir" && PYTHONPATH="$dir" python -m jaxgait.train "$@" --out "$out/$name" --no-progress) \
+    > "$out/$name.log" 2>&1
+  echo "$name $(echo "$(date +%s.%N) - $t0" | bc) s" | tee -a "$out/times.txt"
+}
+{ date -u; lscpu | grep 'Model name'; nproc; } > "$out/times.txt"
+bare
+run old "$old"
+run plain "$repo" --preset walk
+run fast "$repo" --config experiments/configs/walk_multirate.toml
+bare
+for n in old plain fast; do rm -f "$out/$n"/*.sto "$out/$n"/*.mot "$out/$n"/*.gif; done
+cat "$out/times.txt"
