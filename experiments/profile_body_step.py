@@ -11,6 +11,8 @@ save, since XLA fuses across parts), and bare ``mjx.step`` at the same batch:
 
     full          body_step as configured
     no CE         the CE step replaced by l_CE ← l_CE (no bisection, no Newton polish)
+    CE 8 bisections  the backward-Euler CE step with 8 bisection steps, not 16, before its
+                  Newton polish (a lever; it changes the step's round-off)
     no control    the controller's step replaced by a constant excitation (no sensors' use, no
                   delay lines, no reflex laws)
     no contact    the contact law's forces and K = ∂F/∂v set to zero (points and J kept)
@@ -45,7 +47,14 @@ from jaxgait import simulation as S  # noqa: E402
 from jaxgait.control.base import Composite, Drive  # noqa: E402
 from jaxgait.io import machine_name  # noqa: E402
 
-VARIANTS = ("full", "no CE", "no control", "no contact", "rigid only")
+VARIANTS = ("full", "no CE", "CE 8 bisections", "no control", "no contact", "rigid only")
+
+
+def _ce_step_8(l, lm, a, dt, mp, unroll=False):
+    """The backward-Euler CE step with 8 bisection steps before its Newton polish (16 in
+    muscles.CE_BISECTION_STEPS): a lever to measure, not the simulator's step."""
+    from jaxgait.muscles import ce_step_backward_euler
+    return ce_step_backward_euler(l, lm, a, dt, mp, iters=8, unroll=unroll)
 
 
 def _constant_drive(self, p, state, sensors, env, tables):
@@ -76,6 +85,7 @@ class _swap:
 PATCHES = {
     "full": (),
     "no CE": ((S, "ce_step", lambda l, lm, a, dt, mp, unroll=False: l),),
+    "CE 8 bisections": ((S, "ce_step", _ce_step_8),),
     "no control": ((Composite, "step", _constant_drive),),
     "no contact": ((S, "_contact_law", _no_contact_law),),
     "rigid only": (),
@@ -104,17 +114,17 @@ def _variant(sim, name, params, states, steps):
     return (lambda: f(params, states)), kernels
 
 
-def profile(sim, cfg, P: int, steps: int, warmup: int, window: float) -> dict:
+def profile(sim, cfg, P: int, steps: int, warmup: int, window: float, variants=VARIANTS) -> dict:
     n = int(sim.statics.sp.substeps)
     _, params, states = ps.batch_states(sim, cfg, P, warmup)
     fns, row = {}, {"batch": P, "substeps": n, "steps": steps, "alive": int(jnp.sum(states.alive)),
                     "kernels": {}}
-    for name in VARIANTS:
+    for name in variants:
         fns[name], row["kernels"][name] = _variant(sim, name, params, states, steps)
     bare = ps._bare(sim, states, steps * n)
     fns["bare"] = lambda: bare((states.qpos, states.qvel))
     best = ps._round_robin(fns, window)
-    row["us_per_body_step"] = {k: best[k] / steps * 1e6 for k in VARIANTS}
+    row["us_per_body_step"] = {k: best[k] / steps * 1e6 for k in variants}
     row["bare_mjx_step_us"] = best["bare"] / (steps * n) * 1e6
     row["bare_over_full"] = row["bare_mjx_step_us"] / (row["us_per_body_step"]["full"] / n)
     return row
@@ -126,11 +136,11 @@ def _print(row):
           f"bare mjx.step {bare:.1f} µs per step")
     print("| variant | µs / body step | µs / step of dt | bare / it | kernels (fusion / custom-call / while) |")
     print("|---|---:|---:|---:|---|")
-    for k in VARIANTS:
+    for k in row["us_per_body_step"]:
         t, kn = row["us_per_body_step"][k], row["kernels"][k]
         print(f"| {k} | {t:.1f} | {t / n:.1f} | {bare * n / t:.2f} | "
               f"{kn['kernels']} ({kn['fusion']} / {kn['custom-call']} / {kn['while']}) |")
-    for k in ("full", "rigid only"):
+    for k in [v for v in ("full", "rigid only") if v in row["kernels"]]:
         top = list(row["kernels"][k]["by_source"].items())[:14]
         print(f"kernels by source ({k}): " + ", ".join(f"{s} {c}" for s, c in top))
     sys.stdout.flush()
@@ -143,6 +153,8 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=50, help="body steps per timing")
     ap.add_argument("--warmup", type=int, default=400, help="plain steps into the gait first")
     ap.add_argument("--window", type=float, default=30.0, help="seconds of round-robin timing per batch")
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS, metavar="NAME",
+                    help=f"which to time (default all: {', '.join(VARIANTS)})")
     ap.add_argument("--out", default=None, help="write the rows as JSON here (atomically)")
     args = ap.parse_args(argv)
     if any(b < 1 for b in args.batches) or args.steps < 1 or args.warmup < 0 or args.window < 0:
@@ -154,6 +166,7 @@ def main(argv=None):
     except (OSError, ConfigError) as e:
         ap.error(f"--config: {e}")
     sim = build_simulator(cfg, None, t_final=1.0)
+    variants = ["full"] + [v for v in VARIANTS if v in args.variants and v != "full"]  # full: the reference
     dev = jax.devices()[0]
     meta = {"device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}", "machine": machine_name(),
             "config": args.config, "sim": {k: getattr(sim.statics.sp, k) for k in
@@ -163,7 +176,7 @@ def main(argv=None):
     print(f"# body-step profile: {meta}", flush=True)
     rows = []
     for P in args.batches:
-        rows.append(profile(sim, cfg, P, args.steps, args.warmup, args.window))
+        rows.append(profile(sim, cfg, P, args.steps, args.warmup, args.window, variants))
         _print(rows[-1])
     if args.out:
         from jaxgait.io import atomic_write_json

@@ -247,7 +247,7 @@ CE_BISECTION_STEPS = 16
 
 
 def ce_step_backward_euler(l_ce, l_mtc, a, dt, mp: MuscleParams, iters: int = CE_BISECTION_STEPS,
-                           unroll: bool = False):
+                           unroll: bool = False, clip_polish: bool = False):
     """Backward Euler: the root l_new of h(l_new) = l_new - l_CE - dt g(l_new), elementwise.
 
     g ∈ [-v_max, v_len] (v_len: f_v⁻¹ at its lengthening clip), so h(l_CE - dt v_max) ≤ 0 ≤
@@ -257,6 +257,11 @@ def ce_step_backward_euler(l_ce, l_mtc, a, dt, mp: MuscleParams, iters: int = CE
     (implicit function theorem), through one Newton step from the bisection's root.
     ``unroll``: the bisection as straight-line code that XLA fuses (SimParams.unroll), not a
     loop; the same operations.
+    ``clip_polish``: keep the Newton step inside the bisection's final bracket [lo, hi]. Where h
+    is far from linear across the bracket (at kinks of g) the unclipped step can land thousands
+    of bracket widths away: on random gh10 states up to 1.4e-3 l_opt from the root, against 4e-6
+    clipped (experiments/ce_step_accuracy.py, docs/benchmarks.md). Off by default, so that the
+    simulator's step, and every saved run, stay as they are until the integrator is re-decided.
     """
     dt = jnp.asarray(dt, l_ce.dtype)
     v_max = jnp.asarray(mp.vmax(), l_ce.dtype)
@@ -280,6 +285,8 @@ def ce_step_backward_euler(l_ce, l_mtc, a, dt, mp: MuscleParams, iters: int = CE
     # (so the step is a smooth function of its inputs, not piecewise constant at the bracket's
     # width), its derivative that of the root (implicit function theorem).
     l_new = root - h(root, l_ce, l_mtc, a) / dh
+    if clip_polish:                              # the derivative stays the root's inside the bracket
+        l_new = root + jnp.clip(l_new - root, jax.lax.stop_gradient(lo - root), jax.lax.stop_gradient(hi - root))
     l_opt = jnp.asarray(mp.l_opt, dtype=l_ce.dtype)
     return jnp.clip(l_new, 0.05 * l_opt, 3.0 * l_opt)
 

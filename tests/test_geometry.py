@@ -220,6 +220,44 @@ def test_unrolled_ce_bisection_is_the_loop_bit_for_bit():
     np.testing.assert_array_equal(unrolled, rolled)
 
 
+def test_clipped_ce_polish_stays_within_the_bisection_bracket_of_the_backward_euler_root():
+    """``clip_polish``: after k bisection steps the root of h(x) = x - l_CE - dt g(x) lies in a
+    bracket of width dt (v_max + v_len) / 2^k, and the clipped Newton step stays in it, so the step
+    is within that width of the root (here against a float64 bisection of 60 steps of h alone).
+    The unclipped polish leaves it on some of these states (docs/benchmarks.md): a clip that
+    did nothing would fail the first assertion."""
+    mp, dt, k = GH10, 2.5e-4, 8
+    rng = np.random.default_rng(11)
+    n = 400
+    l_opt, l_slack = np.asarray(mp.l_opt), np.asarray(mp.l_slack)
+    l_ce = l_opt * rng.uniform(0.5, 1.5, (n, 9))
+    l_mtc = l_ce + l_slack * (1.0 + rng.uniform(-0.02, 0.05, (n, 9)))
+    a = rng.uniform(0.01, 1.0, (n, 9))
+    x32 = [jnp.asarray(v, jnp.float32) for v in (l_ce, l_mtc, a)]
+
+    def step(clip):
+        f = jax.vmap(lambda l, m, x: muscles.ce_step_backward_euler(l, m, x, dt, mp, iters=k, clip_polish=clip))
+        return np.asarray(jax.jit(f)(*x32), np.float64)
+
+    l32, lm32, a32 = (np.asarray(v, np.float64) for v in x32)      # the float32 inputs, exactly
+    v_max = np.asarray(mp.vmax())
+    with jax.enable_x64(True):
+        v_len = np.asarray(muscles.force_velocity_inverse(
+            jnp.full((9,), 2.0 * muscles.force_velocity_max(mp), jnp.float64), mp))
+        g = jax.jit(jax.vmap(lambda x, m, aa: muscles.ce_velocity(x, m, aa, mp)))
+        lo, hi = l32 - dt * v_max, l32 + dt * v_len
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            pos = mid - l32 - dt * np.asarray(g(jnp.asarray(mid), jnp.asarray(lm32), jnp.asarray(a32))) > 0
+            lo, hi = np.where(pos, lo, mid), np.where(pos, mid, hi)
+    root = 0.5 * (lo + hi)
+    bound = dt * (v_max + v_len) / 2 ** k * 1.01 + 1e-6 * l_opt
+    clipped, free = np.abs(step(True) - root), np.abs(step(False) - root)
+    assert np.all(clipped <= bound), float((clipped / bound).max())
+    assert np.any(free > bound)
+    assert np.median(clipped) < 1e-3 * np.median(bound)           # and the polish still polishes
+
+
 # --------------------------------------------------------------------------------------------
 # Validation targets on the embedded data (issue 9 §2, §3)
 # --------------------------------------------------------------------------------------------
