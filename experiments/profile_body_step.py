@@ -26,6 +26,10 @@ round-robin for ``--window`` s, best of each. Times are µs per body step of the
 
     python experiments/profile_body_step.py --config experiments/configs/default_gpu_scale_unroll.toml \
         --batches 4096 --out profile_body_gpu.json
+
+Each variant is compiled twice (the scan and the one-step program whose kernels are counted): with
+the GPU's unrolled step that took more than 150 s for five of them at batch 4096 (2026-12-24, one
+H200), so give a GPU call minutes, or pick some with ``--variants``.
 """
 from __future__ import annotations
 
