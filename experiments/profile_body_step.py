@@ -12,7 +12,9 @@ save, since XLA fuses across parts), and bare ``mjx.step`` at the same batch:
     full          body_step as configured
     no CE         the CE step replaced by l_CE ← l_CE (no bisection, no Newton polish)
     CE 8 bisections  the backward-Euler CE step with 8 bisection steps, not 16, before its
-                  Newton polish (a lever; it changes the step's round-off)
+                  Newton polish (a lever: inexact, docs/benchmarks.md)
+    CE 12 clipped    12 bisection steps and the polish kept in the bracket
+                  (``[muscle] ce_bisection_steps = 12``, ``ce_clip_polish = true``)
     no control    the controller's step replaced by a constant excitation (no sensors' use, no
                   delay lines, no reflex laws)
     no contact    the contact law's forces and K = ∂F/∂v set to zero (points and J kept)
@@ -51,14 +53,16 @@ from jaxgait import simulation as S  # noqa: E402
 from jaxgait.control.base import Composite, Drive  # noqa: E402
 from jaxgait.io import machine_name  # noqa: E402
 
-VARIANTS = ("full", "no CE", "CE 8 bisections", "no control", "no contact", "rigid only")
+VARIANTS = ("full", "no CE", "CE 8 bisections", "CE 12 clipped", "no control", "no contact", "rigid only")
 
 
-def _ce_step_8(l, lm, a, dt, mp, unroll=False):
-    """The backward-Euler CE step with 8 bisection steps before its Newton polish (16 in
-    muscles.CE_BISECTION_STEPS): a lever to measure, not the simulator's step."""
-    from jaxgait.muscles import ce_step_backward_euler
-    return ce_step_backward_euler(l, lm, a, dt, mp, iters=8, unroll=unroll)
+def _ce_step(iters: int, clip: bool):
+    """The backward-Euler CE step with ``iters`` bisection steps and the Newton polish clipped or
+    not (the set's MuscleParams.ce_bisection_steps / ce_clip_polish, whatever the config says)."""
+    def step(l, lm, a, dt, mp, unroll=False):
+        from jaxgait.muscles import ce_step_backward_euler
+        return ce_step_backward_euler(l, lm, a, dt, mp, iters=iters, unroll=unroll, clip_polish=clip)
+    return step
 
 
 def _constant_drive(self, p, state, sensors, env, tables):
@@ -89,7 +93,8 @@ class _swap:
 PATCHES = {
     "full": (),
     "no CE": ((S, "ce_step", lambda l, lm, a, dt, mp, unroll=False: l),),
-    "CE 8 bisections": ((S, "ce_step", _ce_step_8),),
+    "CE 8 bisections": ((S, "ce_step", _ce_step(8, False)),),
+    "CE 12 clipped": ((S, "ce_step", _ce_step(12, True)),),
     "no control": ((Composite, "step", _constant_drive),),
     "no contact": ((S, "_contact_law", _no_contact_law),),
     "rigid only": (),

@@ -459,7 +459,7 @@ TABLES = {"search": SearchConfig, "sim": SimParams, "controller": ControllerSpec
           "refine": RefineConfig, "run": RunConfig}
 #: The MuscleParams scalars a ``[muscle]`` table may override.
 _MUSCLE_FIELDS = {"width", "ref_strain", "c", "K", "N", "r_hip", "r_knee",
-                  "r_knee_bi", "r_ta", "r_ankle"}
+                  "r_knee_bi", "r_ta", "r_ankle", "ce_bisection_steps", "ce_clip_polish"}
 _TABLE_KEYS = {t: {f.name for f in dataclasses.fields(c)} for t, c in TABLES.items()} | {"muscle": _MUSCLE_FIELDS}
 #: TrainConfig's fields that are not tables.
 _TOP = {f.name for f in dataclasses.fields(TrainConfig)} - set(TABLES)
@@ -724,6 +724,11 @@ def _table_value(table: str, key: str, v):
     name = f"{table}.{key}"
     if table == "controller" or name in ("search.lo", "search.hi"):
         return v                                   # checked by ControllerSpec / against the genome
+    if table == "muscle" and key in ("ce_bisection_steps", "ce_clip_polish"):
+        v = _typed(name, MuscleParams.__dataclass_fields__[key].default, v)
+        if key == "ce_bisection_steps" and not 1 <= v <= 64:
+            raise ConfigError(f"{name} must be an integer from 1 to 64, got {v}")
+        return v
     if table == "muscle":
         return _number(name, v)
     if name in ("run.out", "run.data"):

@@ -226,12 +226,14 @@ def ce_step(l_ce, l_mtc, a, dt, mp: MuscleParams, unroll: bool = False):
     """One step of l̇_CE = g(l_CE) (:func:`ce_velocity`), by ``mp.ce_solver``:
 
     * "linear_implicit": l_CE + dt g / (1 - dt g'), g' = ∂g/∂l_CE (elementwise jvp);
-    * "backward_euler": :func:`ce_step_backward_euler`.
+    * "backward_euler": :func:`ce_step_backward_euler`, with ``mp.ce_bisection_steps`` and
+      ``mp.ce_clip_polish``.
 
     Either way the result is clipped to [0.05, 3] l_opt.
     """
     if mp.ce_solver == "backward_euler":
-        return ce_step_backward_euler(l_ce, l_mtc, a, dt, mp, unroll=unroll)
+        return ce_step_backward_euler(l_ce, l_mtc, a, dt, mp, iters=int(mp.ce_bisection_steps), unroll=unroll,
+                                      clip_polish=bool(mp.ce_clip_polish))
     if mp.ce_solver != "linear_implicit":
         raise ValueError(f"unknown ce_solver {mp.ce_solver!r} (choose from linear_implicit, backward_euler)")
     g, dg = jax.jvp(lambda l: ce_velocity(l, l_mtc, a, mp), (l_ce,), (jnp.ones_like(l_ce),))
@@ -243,7 +245,8 @@ def ce_step(l_ce, l_mtc, a, dt, mp: MuscleParams, unroll: bool = False):
 
 #: Bisection steps of the backward-Euler CE step: the bracket of width dt (v_max + v_len) ≈
 #: 0.03 l_opt at dt = 0.25 ms shrinks to ≈ 5e-7 l_opt (≈ 4e-8 m, a few float32 ulps of l_MTC).
-CE_BISECTION_STEPS = 16
+#: The simulator takes a set's ``MuscleParams.ce_bisection_steps``, whose default this is.
+CE_BISECTION_STEPS = MuscleParams.ce_bisection_steps
 
 
 def ce_step_backward_euler(l_ce, l_mtc, a, dt, mp: MuscleParams, iters: int = CE_BISECTION_STEPS,

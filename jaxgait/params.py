@@ -147,6 +147,14 @@ class MuscleParams:
     #: lengthening clip of f_v⁻¹ g is flat (g' = 0), one step slackens the tendon, the next
     #: re-tensions it (docs/parameters.md, issue 9 §3).
     ce_solver: str = "linear_implicit"
+    #: Bisection steps of the "backward_euler" CE step [not in paper]: 16
+    #: (``muscles.CE_BISECTION_STEPS``) shrink its bracket of width dt (v_max + v_len) to a few
+    #: float32 ulps of l_MTC. ``[muscle] ce_bisection_steps`` in a config; saved runs keep 16.
+    ce_bisection_steps: int = 16
+    #: Keep that step's Newton polish inside the bisection's final bracket [not in paper]. Off:
+    #: the step of every saved run. On, 12 bisection steps land as close to the root as 16
+    #: (4e-6 l_opt at worst on random states, against 1.4e-3 unclipped; docs/benchmarks.md).
+    ce_clip_polish: bool = False
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(getattr(self, k), dtype=np.float64)

@@ -200,6 +200,9 @@ def test_committed_flat_result_loads_to_its_recorded_values(run):
     ('[sim]\nrobust_replica_jitter = -1e-6\n', "sim.robust_replica_jitter must be in [0, 0.1]"),
     ('[search]\noptimizer = "pso"\n', "search.optimizer must be one of"),
     ('[search]\npopulation = "many"\n', "search.population must be an integer"),
+    ('[muscle]\nce_bisection_steps = 0\n', "muscle.ce_bisection_steps must be an integer from 1 to 64"),
+    ('[muscle]\nce_bisection_steps = 12.5\n', "muscle.ce_bisection_steps must be an integer"),
+    ('[muscle]\nce_clip_polish = 1\n', "muscle.ce_clip_polish must be true or false"),
 ])
 def test_errors_name_the_key_as_written(tmp_path, text, needle):
     f = tmp_path / "bad.toml"
@@ -209,3 +212,15 @@ def test_errors_name_the_key_as_written(tmp_path, text, needle):
     assert needle in str(e.value) and "\n" not in str(e.value)
     if needle.startswith("population"):
         assert "ga." not in str(e.value) and "search." not in str(e.value)
+
+
+def test_the_ce_step_keys_of_the_muscle_table_reach_the_muscle_set(tmp_path):
+    """``[muscle] ce_bisection_steps`` / ``ce_clip_polish`` arrive in the set's MuscleParams with
+    their types; a config without them keeps the step of every saved run (16, unclipped)."""
+    f = tmp_path / "ce.toml"
+    f.write_text('[muscle]\nce_bisection_steps = 12\nce_clip_polish = true\n')
+    mp = jconfig.build_config(file_values=jconfig.load_config_file(f)).muscle_params()
+    assert (mp.ce_bisection_steps, mp.ce_clip_polish) == (12, True)
+    assert isinstance(mp.ce_bisection_steps, int) and mp.ce_solver == "backward_euler"
+    plain = jconfig.build_config().muscle_params()
+    assert (plain.ce_bisection_steps, plain.ce_clip_polish) == (16, False)

@@ -15,6 +15,7 @@ Only the project's own data/ and files written into tmp_path are read.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import jax
@@ -220,13 +221,15 @@ def test_unrolled_ce_bisection_is_the_loop_bit_for_bit():
     np.testing.assert_array_equal(unrolled, rolled)
 
 
-def test_clipped_ce_polish_stays_within_the_bisection_bracket_of_the_backward_euler_root():
+@pytest.mark.parametrize("k", [8, 12])
+def test_clipped_ce_polish_stays_within_the_bisection_bracket_of_the_backward_euler_root(k):
     """``clip_polish``: after k bisection steps the root of h(x) = x - l_CE - dt g(x) lies in a
     bracket of width dt (v_max + v_len) / 2^k, and the clipped Newton step stays in it, so the step
     is within that width of the root (here against a float64 bisection of 60 steps of h alone).
     The unclipped polish leaves it on some of these states (docs/benchmarks.md): a clip that
-    did nothing would fail the first assertion."""
-    mp, dt, k = GH10, 2.5e-4, 8
+    did nothing would fail the first assertion. Through ``muscles.ce_step`` with the set's
+    ``ce_bisection_steps`` = k and ``ce_clip_polish`` (the ``[muscle]`` keys of a config)."""
+    mp, dt = GH10, 2.5e-4
     rng = np.random.default_rng(11)
     n = 400
     l_opt, l_slack = np.asarray(mp.l_opt), np.asarray(mp.l_slack)
@@ -236,7 +239,8 @@ def test_clipped_ce_polish_stays_within_the_bisection_bracket_of_the_backward_eu
     x32 = [jnp.asarray(v, jnp.float32) for v in (l_ce, l_mtc, a)]
 
     def step(clip):
-        f = jax.vmap(lambda l, m, x: muscles.ce_step_backward_euler(l, m, x, dt, mp, iters=k, clip_polish=clip))
+        mpk = dataclasses.replace(mp, ce_bisection_steps=k, ce_clip_polish=clip)
+        f = jax.vmap(lambda l, m, x: muscles.ce_step(l, m, x, dt, mpk))
         return np.asarray(jax.jit(f)(*x32), np.float64)
 
     l32, lm32, a32 = (np.asarray(v, np.float64) for v in x32)      # the float32 inputs, exactly
@@ -251,11 +255,12 @@ def test_clipped_ce_polish_stays_within_the_bisection_bracket_of_the_backward_eu
             pos = mid - l32 - dt * np.asarray(g(jnp.asarray(mid), jnp.asarray(lm32), jnp.asarray(a32))) > 0
             lo, hi = np.where(pos, lo, mid), np.where(pos, mid, hi)
     root = 0.5 * (lo + hi)
-    bound = dt * (v_max + v_len) / 2 ** k * 1.01 + 1e-6 * l_opt
+    width = dt * (v_max + v_len) / 2 ** k                            # the final bracket's
+    bound = width * 1.01 + 1e-6 * l_opt
     clipped, free = np.abs(step(True) - root), np.abs(step(False) - root)
     assert np.all(clipped <= bound), float((clipped / bound).max())
     assert np.any(free > bound)
-    assert np.median(clipped) < 1e-3 * np.median(bound)           # and the polish still polishes
+    assert np.median(clipped) < 0.05 * np.median(width)   # the polish still polishes (a midpoint: ~width / 4)
 
 
 # --------------------------------------------------------------------------------------------
