@@ -10,7 +10,12 @@
 #          default run's step: substeps 4, body-rate bookkeeping, Gauss–Jordan)
 # Usage: bash experiments/cpu_vs_filing.sh OUT   (OUT gets times.txt, the three runs' result.json
 # and train logs; the old code is checked out in a temporary git worktree)
+#        ORDER="fast plain old" bash experiments/cpu_vs_filing.sh OUT   (another order, to see
+#        whether the machine's drift during the sequence favours one)
 set -eu
+for n in ${ORDER:-old plain fast}; do
+  case $n in old|plain|fast) ;; *) echo "cpu_vs_filing.sh: ORDER: unknown run $n (old, plain, fast)" >&2; exit 2 ;; esac
+done
 out=$(realpath -m "$1"); mkdir -p "$out"
 repo=$(cd "$(dirname "$0")/.." && pwd)
 old=$(mktemp -d); trap 'git -C "$repo" worktree remove --force "$old" >/dev/null 2>&1 || true' EXIT
@@ -26,9 +31,13 @@ run() {  # name dir args...
 }
 { date -u; lscpu | grep 'Model name'; nproc; } > "$out/times.txt"
 bare
-run old "$old"
-run plain "$repo" --preset walk
-run fast "$repo" --config experiments/configs/walk_multirate.toml
+for n in ${ORDER:-old plain fast}; do
+  case $n in
+    old) run old "$old" ;;
+    plain) run plain "$repo" --preset walk ;;
+    fast) run fast "$repo" --config experiments/configs/walk_multirate.toml ;;
+  esac
+done
 bare
 for n in old plain fast; do rm -f "$out/$n"/*.sto "$out/$n"/*.mot "$out/$n"/*.gif; done
 cat "$out/times.txt"
