@@ -74,22 +74,6 @@ def _no_contact_law(st, pos, vel, anchor):
     return jnp.zeros_like(grf), w, jnp.zeros_like(K)
 
 
-class _swap:
-    """Replace attributes of objects while a variant is traced."""
-
-    def __init__(self, *triples):
-        self.triples, self.saved = triples, []
-
-    def __enter__(self):
-        for obj, name, value in self.triples:
-            self.saved.append((obj, name, getattr(obj, name)))
-            setattr(obj, name, value)
-
-    def __exit__(self, *exc):
-        for obj, name, value in reversed(self.saved):
-            setattr(obj, name, value)
-
-
 PATCHES = {
     "full": (),
     "no CE": ((S, "ce_step", lambda l, lm, a, dt, mp, unroll=False: l),),
@@ -116,7 +100,7 @@ def _variant(sim, name, params, states, steps):
 
     def run(params, state):                  # the whole state out, so no part of a step is dead code
         return jax.lax.scan(lambda s, _: (vone(params, s), None), state, None, length=steps)[0]
-    with _swap(*PATCHES[name]):
+    with ps._swap(*PATCHES[name]):
         f = jax.jit(run)
         jax.block_until_ready(f(params, states))                 # traced and compiled here
         kernels = ps.count_kernels(jax.jit(vone).lower(params, states).compile().as_text())

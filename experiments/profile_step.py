@@ -578,20 +578,26 @@ def _round_robin(fns: dict, window: float) -> dict:
             return best
 
 
-class _patched:
-    """Temporarily replace attributes of jaxgait.simulation (one lever of the step at a time)."""
+class _swap:
+    """Temporarily replace attributes of objects, given as (object, name, value) triples (one
+    lever or variant of the step at a time, while it is traced)."""
 
-    def __init__(self, **attrs):
-        self.attrs, self.saved = attrs, {}
+    def __init__(self, *triples):
+        self.triples, self.saved = triples, []
 
     def __enter__(self):
-        for k, v in self.attrs.items():
-            self.saved[k] = getattr(S, k)
-            setattr(S, k, v)
+        for obj, name, value in self.triples:
+            self.saved.append((obj, name, getattr(obj, name)))
+            setattr(obj, name, value)
 
     def __exit__(self, *exc):
-        for k, v in self.saved.items():
-            setattr(S, k, v)
+        for obj, name, value in reversed(self.saved):
+            setattr(obj, name, value)
+
+
+def _patched(**attrs):
+    """:class:`_swap` of attributes of jaxgait.simulation."""
+    return _swap(*((S, k, v) for k, v in attrs.items()))
 
 
 #: The levers of issue 12 §2, each a variant of the full step: (name, step function, patches

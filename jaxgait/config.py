@@ -724,13 +724,11 @@ def _table_value(table: str, key: str, v):
     name = f"{table}.{key}"
     if table == "controller" or name in ("search.lo", "search.hi"):
         return v                                   # checked by ControllerSpec / against the genome
-    if table == "muscle" and key in ("ce_bisection_steps", "ce_clip_polish"):
+    if table == "muscle":                          # typed by the MuscleParams field it overrides
         v = _typed(name, MuscleParams.__dataclass_fields__[key].default, v)
         if key == "ce_bisection_steps" and not 1 <= v <= 64:
             raise ConfigError(f"{name} must be an integer from 1 to 64, got {v}")
         return v
-    if table == "muscle":
-        return _number(name, v)
     if name in ("run.out", "run.data"):
         if v is not None and not isinstance(v, (str, Path)):
             raise ConfigError(f"{name} must be a path string, got {v!r}")
