@@ -19,6 +19,9 @@ save, since XLA fuses across parts), and bare ``mjx.step`` at the same batch:
                   delay lines, no reflex laws)
     no contact    the contact law's forces and K = ∂F/∂v set to zero (points and J kept)
     rigid only    MJX's rigid-body terms (M, b) of the body step alone, once per body step
+    no delay barrier  the delay lines' reads not held behind an ``optimization_barrier`` before
+                  their write (``delay._held`` as on the CPU; on a GPU XLA may then copy a line
+                  before writing it, docs/benchmarks.md)
 
 Each is also compiled alone and its launched kernels counted
 (:func:`profile_step.count_kernels`: the instructions of the compiled program outside fusions
@@ -50,10 +53,12 @@ import jax.numpy as jnp  # noqa: E402
 import profile_step as ps  # noqa: E402
 from jaxgait import contact  # noqa: E402
 from jaxgait import simulation as S  # noqa: E402
+from jaxgait.control import delay  # noqa: E402
 from jaxgait.control.base import Composite, Drive  # noqa: E402
 from jaxgait.io import machine_name  # noqa: E402
 
-VARIANTS = ("full", "no CE", "CE 8 bisections", "CE 12 clipped", "no control", "no contact", "rigid only")
+VARIANTS = ("full", "no CE", "CE 8 bisections", "CE 12 clipped", "no control", "no contact", "rigid only",
+            "no delay barrier")
 
 
 def _ce_step(iters: int, clip: bool):
@@ -82,11 +87,13 @@ PATCHES = {
     "no control": ((Composite, "step", _constant_drive),),
     "no contact": ((S, "_contact_law", _no_contact_law),),
     "rigid only": (),
+    "no delay barrier": ((delay, "_held", lambda ys, buf: (ys, buf)),),
 }
 
 
-def _variant(sim, name, params, states, steps):
-    """(jitted scan of ``steps`` body steps over the batch, its one-body-step program's kernels)."""
+def _variant(sim, name, params, states, steps, hlo_dir=None):
+    """(jitted scan of ``steps`` body steps over the batch, its one-body-step program's kernels);
+    with ``hlo_dir`` the one-body-step program's compiled HLO text is written there too."""
     st, mx, d0, tables = sim.statics, sim.mx, sim.data0, sim.tables
     if name == "rigid only":
         def one(p, s):                       # q and q̇ both move, so nothing is loop-invariant
@@ -103,17 +110,23 @@ def _variant(sim, name, params, states, steps):
     with ps._swap(*PATCHES[name]):
         f = jax.jit(run)
         jax.block_until_ready(f(params, states))                 # traced and compiled here
-        kernels = ps.count_kernels(jax.jit(vone).lower(params, states).compile().as_text())
+        hlo = jax.jit(vone).lower(params, states).compile().as_text()
+        kernels = ps.count_kernels(hlo)
+    if hlo_dir:
+        P = int(states.t.shape[0])
+        Path(hlo_dir).mkdir(parents=True, exist_ok=True)
+        (Path(hlo_dir) / f"body_step_{P}_{name.replace(' ', '_')}.hlo.txt").write_text(hlo)
     return (lambda: f(params, states)), kernels
 
 
-def profile(sim, cfg, P: int, steps: int, warmup: int, window: float, variants=VARIANTS) -> dict:
+def profile(sim, cfg, P: int, steps: int, warmup: int, window: float, variants=VARIANTS,
+            hlo_dir=None) -> dict:
     n = int(sim.statics.sp.substeps)
     _, params, states = ps.batch_states(sim, cfg, P, warmup)
     fns, row = {}, {"batch": P, "substeps": n, "steps": steps, "alive": int(jnp.sum(states.alive)),
                     "kernels": {}}
     for name in variants:
-        fns[name], row["kernels"][name] = _variant(sim, name, params, states, steps)
+        fns[name], row["kernels"][name] = _variant(sim, name, params, states, steps, hlo_dir)
     bare = ps._bare(sim, states, steps * n)
     fns["bare"] = lambda: bare((states.qpos, states.qvel))
     best = ps._round_robin(fns, window)
@@ -139,6 +152,18 @@ def _print(row):
     sys.stdout.flush()
 
 
+def load(ap: argparse.ArgumentParser, path: str):
+    """(config, a 1 s Simulator of it) for ``--config path``; ``ap.error`` (exit 2) when the file
+    cannot be read or is not a valid config."""
+    from jaxgait.config import ConfigError, build_config, load_config_file
+    from jaxgait.evaluate import build_simulator
+    try:
+        cfg = build_config(file_values=load_config_file(path), source=path)
+    except (OSError, ConfigError) as e:
+        ap.error(f"--config: {e}")
+    return cfg, build_simulator(cfg, None, t_final=1.0)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", required=True, help="TOML config whose controller, muscles and [sim] to profile")
@@ -149,16 +174,11 @@ def main(argv=None):
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS, metavar="NAME",
                     help=f"which to time (default all: {', '.join(VARIANTS)})")
     ap.add_argument("--out", default=None, help="write the rows as JSON here (atomically)")
+    ap.add_argument("--hlo-dir", default=None, help="write each variant's compiled one-body-step HLO text here")
     args = ap.parse_args(argv)
     if any(b < 1 for b in args.batches) or args.steps < 1 or args.warmup < 0 or args.window < 0:
         ap.error("--batches and --steps must be >= 1, --warmup and --window >= 0")
-    from jaxgait.config import ConfigError, build_config, load_config_file
-    from jaxgait.evaluate import build_simulator
-    try:
-        cfg = build_config(file_values=load_config_file(args.config), source=args.config)
-    except (OSError, ConfigError) as e:
-        ap.error(f"--config: {e}")
-    sim = build_simulator(cfg, None, t_final=1.0)
+    cfg, sim = load(ap, args.config)
     variants = ["full"] + [v for v in VARIANTS if v in args.variants and v != "full"]  # full: the reference
     dev = jax.devices()[0]
     meta = {"device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}", "machine": machine_name(),
@@ -169,7 +189,7 @@ def main(argv=None):
     print(f"# body-step profile: {meta}", flush=True)
     rows = []
     for P in args.batches:
-        rows.append(profile(sim, cfg, P, args.steps, args.warmup, args.window, variants))
+        rows.append(profile(sim, cfg, P, args.steps, args.warmup, args.window, variants, args.hlo_dir))
         _print(rows[-1])
     if args.out:
         from jaxgait.io import atomic_write_json

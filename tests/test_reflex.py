@@ -88,6 +88,30 @@ def test_delay_line_is_exactly_n_steps(n):
     assert buf.n == n
 
 
+@pytest.mark.parametrize("delays", [(80, 40, 20), (7, 1, 7, 3)])
+def test_delay_line_read_at_several_delays_is_separate_lines(delays):
+    """One line of max(delays) samples read at each delay (step_taps) gives, step by step, what
+    a separate line of each length gives (y_k = x_{k-d}, x0 before), under jit + vmap + scan."""
+    n, T = max(delays), max(delays) + 25
+    x0 = jnp.asarray([[-1.0, -2.0], [-3.0, -4.0]])
+    xs = jnp.arange(1, T + 1, dtype=jnp.float32)[:, None, None, None] * jnp.ones((1, 3, 2, 2)) \
+        + jnp.arange(3, dtype=jnp.float32)[None, :, None, None] * 1000.0      # (T, batch 3, 2, 2)
+    one = jax.vmap(lambda x: delay.init(x0 + 0.0 * x, n))(xs[0])
+    sep = [jax.vmap(lambda x, d=d: delay.init(x0 + 0.0 * x, d))(xs[0]) for d in delays]
+    tapped = jax.jit(lambda b, x: jax.lax.scan(
+        lambda c, xk: jax.vmap(lambda bb, xx: delay.step_taps(bb, xx, delays))(c, xk), b, x))(one, xs)[1]
+    for i, (d, b) in enumerate(zip(delays, sep)):
+        ys = jax.jit(lambda b, x: jax.lax.scan(jax.vmap(delay.step), b, x))(b, xs)[1]
+        np.testing.assert_array_equal(np.asarray(tapped[i]), np.asarray(ys))
+        k = np.arange(T)[:, None, None, None]
+        want = np.where(k >= d, np.asarray(xs)[np.maximum(k[:, 0, 0, 0] - d, 0)], np.asarray(x0)[None, None])
+        np.testing.assert_array_equal(np.asarray(tapped[i]), want)
+    with pytest.raises(ValueError, match="reads delays 1..80"):
+        delay.read_at(delay.init(x0, 80), 81)
+    with pytest.raises(ValueError, match="reads delays 1..80"):
+        delay.read_at(delay.init(x0, 80), 0)
+
+
 def test_delay_steps_and_bad_n():
     assert delay.n_steps(0.020, 2.5e-4) == 80 and delay.n_steps(0.005, 2.5e-4) == 20
     assert delay.n_steps(0.010, 5e-4) == 20 and delay.n_steps(0.0, 1e-3) == 1

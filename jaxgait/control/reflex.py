@@ -135,10 +135,12 @@ PARAMS: tuple[Param, ...] = (
        "HAM F+ on BFSH · F_max,HAM (swing, knee delay); [SC18] hamstrings→bifemsh KF 0.65"),
 )
 
-# Columns of the delayed signals, per leg.
-_A_SOL, _A_GAS, _A_TA = range(3)                                  # ankle line (Δt_A)
-_K_VAS, _K_PHI, _K_DPHI, _K_HAM, _K_LOAD = range(5)               # knee line (Δt_K)
-_H_HFL, _H_HAM_L, _H_HAM_F, _H_GLU, _H_RF, _H_LOAD, _H_TH, _H_DTH = range(8)   # hip line (Δt_H)
+# Columns of the delayed signals, per leg, within each group.
+_A_SOL, _A_GAS, _A_TA = range(3)                                  # ankle group (Δt_A)
+_K_VAS, _K_PHI, _K_DPHI, _K_HAM, _K_LOAD = range(5)               # knee group (Δt_K)
+_H_HFL, _H_HAM_L, _H_HAM_F, _H_GLU, _H_RF, _H_LOAD, _H_TH, _H_DTH = range(8)   # hip group (Δt_H)
+#: The groups' columns in the one delay line (ankle, knee, hip side by side).
+_GROUPS = (slice(0, 3), slice(3, 8), slice(8, 16))
 
 
 @jax.tree_util.register_dataclass
@@ -147,18 +149,18 @@ class ReflexState:
     """State of :class:`Reflex` (one individual).
 
     Attributes:
-      ankle:    DelayLine of (2, 3): F̃_SOL, F̃_GAS, l̃_TA; n = round(20 ms / dt).
-      knee:     DelayLine of (2, 5): F̃_VAS, φ_k, φ̇_k, F̃_HAM, F̃_leg; n = round(10 ms / dt).
-      hip:      DelayLine of (2, 8): l̃_HFL, l̃_HAM, F̃_HAM, F̃_GLU, l̃_RF, F̃_leg, θ, θ̇
-                (θ, θ̇ repeated per leg); n = round(5 ms / dt).
+      line:     one DelayLine of (2, 16) per sample, n = the longest of the three delays in
+                steps (round(20 ms / dt)), read at each signal group's own delay
+                (:func:`delay.step_taps`): columns 0–2 the ankle group (Δt_A) F̃_SOL, F̃_GAS,
+                l̃_TA; 3–7 the knee group (Δt_K) F̃_VAS, φ_k, φ̇_k, F̃_HAM, F̃_leg; 8–15 the hip
+                group (Δt_H) l̃_HFL, l̃_HAM, F̃_HAM, F̃_GLU, l̃_RF, F̃_leg, θ, θ̇ (θ, θ̇ repeated
+                per leg).
       lean_to:  (2,) θ_TO, the delayed trunk lean at each leg's last take-off (rad).
       contact:  (2,) bool, the contact flags of the previous step.
       trailing: (2,) bool, the leg is the trailing leg of the current double support.
     """
 
-    ankle: delay.DelayLine
-    knee: delay.DelayLine
-    hip: delay.DelayLine
+    line: delay.DelayLine
     lean_to: jax.Array
     contact: jax.Array
     trailing: jax.Array
@@ -171,7 +173,8 @@ def _norm(env: Env, dtype):
 
 
 def _signals(s: Sensors, env: Env):
-    """The (2, k) signals of the three delay lines at this step (normalised)."""
+    """The (2, k) signals of the three delay groups at this step (normalised): ankle (2, 3),
+    knee (2, 5), hip (2, 8)."""
     dt = s.theta.dtype
     f_max, l_opt = _norm(env, dt)
     f = s.f_se / f_max                  # F̃ (2, 9)
@@ -215,24 +218,21 @@ class Reflex:
     def init(self, p: dict, sensors: Sensors, env: Env, tables: Tables | None = None) -> ReflexState:
         """Delay lines filled with the initial sensors; θ_TO = the initial lean; the trailing
         leg of an initial double stance is the one further behind (smaller hip flexion)."""
-        n_hip, n_knee, n_ankle = self.n_steps(env.dt)
-        ankle, knee, hip = _signals(sensors, env)
         contact = jnp.asarray(sensors.contact, bool)
         hip_angle = sensors.theta[:, 0]
         behind = hip_angle < hip_angle[::-1]
         return ReflexState(
-            ankle=delay.init(ankle, n_ankle), knee=delay.init(knee, n_knee),
-            hip=delay.init(hip, n_hip),
+            line=delay.init(jnp.concatenate(_signals(sensors, env), axis=1), max(self.n_steps(env.dt))),
             lean_to=jnp.broadcast_to(sensors.pitch, (2,)).astype(sensors.theta.dtype),
             contact=contact, trailing=contact & contact[::-1] & behind)
 
     def step(self, p: dict, state: ReflexState, sensors: Sensors, env: Env,
              tables: Tables | None = None) -> tuple[ReflexState, Drive]:
         """One control step: excitations u (2, 9) from the delayed sensors; τ = 0."""
-        ankle, knee, hip = _signals(sensors, env)
-        buf_a, a = delay.step(state.ankle, ankle)
-        buf_k, k = delay.step(state.knee, knee)
-        buf_h, h = delay.step(state.hip, hip)
+        n_hip, n_knee, n_ankle = self.n_steps(env.dt)
+        line, rows = delay.step_taps(state.line, jnp.concatenate(_signals(sensors, env), axis=1),
+                                     (n_ankle, n_knee, n_hip))
+        a, k, h = (r[:, g] for r, g in zip(rows, _GROUPS))
 
         contact = jnp.asarray(sensors.contact, bool)
         touchdown = contact & ~state.contact
@@ -243,7 +243,7 @@ class Reflex:
 
         u = _excitations({n: jnp.reshape(p[n], ()) for n in _NAMES}, a, k, h, contact,
                          trailing, lean_to)
-        new = ReflexState(ankle=buf_a, knee=buf_k, hip=buf_h, lean_to=lean_to,
+        new = ReflexState(line=line, lean_to=lean_to,
                           contact=contact, trailing=trailing)
         return new, Drive(u=u.astype(sensors.theta.dtype),
                           tau=jnp.zeros((2, 3), sensors.theta.dtype))
