@@ -259,8 +259,9 @@ class TrainConfig:
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
     run: RunConfig = field(default_factory=RunConfig)
-    #: Later stages of a staged search (a curriculum): each a table of STAGE_FIELDS (in the
-    #: table layout, as :func:`nest` writes it) laid over this config, run after it from its
+    #: Later stages of a staged search (a curriculum): each a table of what a stage may change
+    #: (:func:`stage_may_change`; in the table layout, as :func:`nest` writes it) laid over this
+    #: config, run after it from its
     #: result (``--init-from``), in OUT/stage1, OUT/stage2, ..., the last one in OUT
     #: (``train.run_stages``). A stage's saved config holds the stages still to come and its
     #: index (``stage``, 0 for the first).
@@ -473,9 +474,19 @@ FLAT |= {k: ("sim", k) for k in ("dt", "t_final", "robust_samples")}
 #: ``[ga]``, the search's table before ``[search]`` (still accepted): the search's and the
 #: selection's keys of the flat layout.
 _GA_KEYS = {k: v for k, v in FLAT.items() if v[0] in ("search", "selection")}
-#: What a stage of ``stages`` may change: the search and its horizon, not the body or the controller.
+#: What a stage of ``stages`` may change: the search, its horizon and its objective (any field of
+#: the ``cost`` table: a curriculum in the cost, e.g. a heavier GRF term once the body walks,
+#: docs/results.md §0.41), not the body or the controller.
 STAGE_FIELDS = ("search.population", "search.generations", "search.seed", "search.cma_sigma",
                 "sim.t_final", "sim.robust_samples", "selection.seconds", "selection.candidates")
+#: Tables every field of which a stage may change.
+STAGE_TABLES = ("cost",)
+
+
+def stage_may_change(path: str) -> bool:
+    """Whether a stage may set the field ``path`` (``table.field``): :data:`STAGE_FIELDS`, or a
+    field of a table of :data:`STAGE_TABLES`."""
+    return path in STAGE_FIELDS or path.split(".", 1)[0] in STAGE_TABLES
 _FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
 
 
@@ -673,18 +684,19 @@ def _make(values: dict) -> TrainConfig:
 
 
 def _stages(v) -> tuple:
-    """``stages``: a list of tables of STAGE_FIELDS (``[[stages]]`` in TOML, either layout),
-    each in the table layout, coerced."""
+    """``stages``: a list of tables of fields a stage may change (:func:`stage_may_change`;
+    ``[[stages]]`` in TOML, either layout), each in the table layout, coerced."""
     if not isinstance(v, (list, tuple)) or not all(isinstance(t, dict) for t in v):
         raise ConfigError("stages must be a list of tables ([[stages]] in TOML)")
     out = []
     for i, t in enumerate(v):
         spelled: dict[str, str] = {}
         nested = nest(t, f"stages[{i}]", spelled)
-        bad = [w for path, w in spelled.items() if path not in STAGE_FIELDS]
+        bad = [w for path, w in spelled.items() if not stage_may_change(path)]
         if bad:
             raise ConfigError(f"stages[{i}]: {bad[0]!r} cannot change between stages "
-                              f"(allowed: {', '.join(STAGE_FIELDS)})")
+                              f"(allowed: {', '.join(STAGE_FIELDS)}, and the fields of "
+                              f"{', '.join(STAGE_TABLES)})")
         try:
             out.append(_coerce(nested))
         except ConfigError as e:

@@ -101,6 +101,9 @@ def test_bad_flags(capsys, tmp_path, argv, needle):
     ("contact_hc_stiffness.toml", "[contact]\nnormal_law = \"hunt_crossley\"\nhc_stiffness = 0.0\n",
      "contact.hc_stiffness"),
     ("stage_key.toml", "[[stages]]\nmuscles = \"kimjo\"\n", "stages[0]: 'muscles' cannot change"),
+    ("stage_contact.toml", "[[stages]]\ncontact = {normal_law = \"gh10\"}\n",
+     "stages[0]: 'contact.normal_law' cannot change"),
+    ("stage_cost_key.toml", "[[stages]]\ncost = {lam_nope = 1.0}\n", "stages[0]: unknown"),
     ("stage_value.toml", "[[stages]]\nt_final = 5.0\n[[stages]]\ngenerations = 0\n",
      "stages[1]: search.generations must be >= 1"),
     ("stage_table.toml", "stages = [1, 2]\n", "list of tables"),
@@ -684,6 +687,18 @@ def test_stage_config_lays_each_stage_over_the_one_before():
                                               "stage", "stages"}
     with pytest.raises(jconfig.ConfigError, match="no stage follows"):
         jconfig.stage_config(third)
+
+
+def test_a_stage_may_change_the_cost_and_only_what_it_sets():
+    """A stage's cost table (a curriculum in the objective, docs/results.md §0.41) lays its
+    fields over the cost before it; every other cost field, the contact and the controller stay."""
+    first = jconfig.build_config(overrides={"stages": [{"cost": {"lam_grf": 3000.0}, "t_final": 10.0}],
+                                            "contact": {"normal_law": "hunt_crossley"}})
+    second = jconfig.stage_config(first)
+    assert first.cost.lam_grf == jconfig.REFLEX_COST["lam_grf"] and second.cost.lam_grf == 3000.0
+    a, b = _paths(first.to_dict()), _paths(second.to_dict())
+    assert {k for k in a if b[k] != a[k]} == {"cost.lam_grf", "sim.t_final", "stage", "stages"}
+    assert second.contact.normal_law == "hunt_crossley"
 
 
 def _paths(d: dict) -> dict:
