@@ -91,9 +91,8 @@ PATCHES = {
 }
 
 
-def _variant(sim, name, params, states, steps, hlo_dir=None):
-    """(jitted scan of ``steps`` body steps over the batch, its one-body-step program's kernels);
-    with ``hlo_dir`` the one-body-step program's compiled HLO text is written there too."""
+def _one_body_step(sim, name):
+    """The variant's body step of one individual, (params, state) -> state (``vmap`` it)."""
     st, mx, d0, tables = sim.statics, sim.mx, sim.data0, sim.tables
     if name == "rigid only":
         def one(p, s):                       # q and q̇ both move, so nothing is loop-invariant
@@ -103,15 +102,28 @@ def _variant(sim, name, params, states, steps, hlo_dir=None):
     else:
         def one(p, s):
             return S.body_step(st, mx, d0, p, tables, s)[0]
-    vone = jax.vmap(one)
+    return one
 
-    def run(params, state):                  # the whole state out, so no part of a step is dead code
+
+def compiled_scan(sim, name, params, states, steps: int):
+    """The variant's program, compiled: a ``lax.scan`` of ``steps`` body steps over the batch,
+    (params, states) -> states (the whole state out, so no part of a step is dead code)."""
+    vone = jax.vmap(_one_body_step(sim, name))
+
+    def run(params, state):
         return jax.lax.scan(lambda s, _: (vone(params, s), None), state, None, length=steps)[0]
     with ps._swap(*PATCHES[name]):
-        f = jax.jit(run)
-        jax.block_until_ready(f(params, states))                 # traced and compiled here
-        hlo = jax.jit(vone).lower(params, states).compile().as_text()
-        kernels = ps.count_kernels(hlo)
+        return jax.jit(run).lower(params, states).compile()
+
+
+def _variant(sim, name, params, states, steps, hlo_dir=None):
+    """(the compiled scan of ``steps`` body steps over the batch, called; its one-body-step
+    program's kernels); with ``hlo_dir`` the one-body-step program's compiled HLO text is
+    written there too."""
+    f = compiled_scan(sim, name, params, states, steps)
+    with ps._swap(*PATCHES[name]):
+        hlo = jax.jit(jax.vmap(_one_body_step(sim, name))).lower(params, states).compile().as_text()
+    kernels = ps.count_kernels(hlo)
     if hlo_dir:
         P = int(states.t.shape[0])
         Path(hlo_dir).mkdir(parents=True, exist_ok=True)

@@ -97,11 +97,7 @@ def kernel_events(trace_dir: str) -> Counter:
 def trace(sim, cfg, P: int, steps: int, warmup: int, repeats: int, variant: str = "full",
           hlo_out: str | None = None) -> dict:
     _, params, states = ps.batch_states(sim, cfg, P, warmup)
-    st = sim.statics
-    one = jax.vmap(lambda pp, x: pb.S.body_step(st, sim.mx, sim.data0, pp, sim.tables, x)[0])
-    with ps._swap(*pb.PATCHES[variant]):
-        compiled = jax.jit(lambda p, s: jax.lax.scan(lambda c, _: (one(p, c), None), s, None,
-                                                     length=steps)[0]).lower(params, states).compile()
+    compiled = pb.compiled_scan(sim, variant, params, states, steps)    # profile_body_step's program
     hlo = compiled.as_text()                 # the program that runs below: its names are the kernels'
     if hlo_out:
         Path(hlo_out).write_text(hlo)

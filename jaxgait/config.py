@@ -261,10 +261,9 @@ class TrainConfig:
     run: RunConfig = field(default_factory=RunConfig)
     #: Later stages of a staged search (a curriculum): each a table of what a stage may change
     #: (:func:`stage_may_change`; in the table layout, as :func:`nest` writes it) laid over this
-    #: config, run after it from its
-    #: result (``--init-from``), in OUT/stage1, OUT/stage2, ..., the last one in OUT
-    #: (``train.run_stages``). A stage's saved config holds the stages still to come and its
-    #: index (``stage``, 0 for the first).
+    #: config, run after it from its result (``--init-from``), in OUT/stage1, OUT/stage2, ...,
+    #: the last one in OUT (``train.run_stages``). A stage's saved config holds the stages still
+    #: to come and its index (``stage``, 0 for the first).
     stages: tuple = field(default_factory=lambda: tuple(nest(t, "DEFAULT_STAGES") for t in DEFAULT_STAGES))
     stage: int = 0
 
@@ -487,6 +486,8 @@ def stage_may_change(path: str) -> bool:
     """Whether a stage may set the field ``path`` (``table.field``): :data:`STAGE_FIELDS`, or a
     field of a table of :data:`STAGE_TABLES`."""
     return path in STAGE_FIELDS or path.split(".", 1)[0] in STAGE_TABLES
+
+
 _FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
 
 
