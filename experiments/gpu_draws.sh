@@ -13,6 +13,8 @@
 # Usage: bash experiments/gpu_draws.sh OUT [LIMIT (s)] [NCPU] [CPU_CONFIG] [GPU_MODE]
 #   (CPU_CONFIG "-": the 5 s default run of before 2026-12-22, --preset reflex-5s, with
 #   --select-seconds 20; "default": the default run, the staged search)
+# SEED0 (default 0) is the first CPU draw's seed, CORE0 (default 2) its first core: two calls of
+# this script side by side (two configs, GPU_MODE none in one) take cores CORE0.. apart.
 # Draws live in $DRAWS (default /tmp/draws). A second call with the same DRAWS (runs/draws in
 # the repository, which the device machine keeps between calls) continues each draw that the
 # time limit cut off (train --resume) and skips those done, so a search longer than one call's
@@ -46,11 +48,14 @@ case $cpu_config in
   default) cpu_args="" ;;
   *) cpu_args="--config $cpu_config" ;;
 esac
+seed0=${SEED0:-0}; core0=${CORE0:-2}
 python experiments/gpu_bare_step.py 64 >> "$log" 2>&1    # the GPU's bare rate at the CPU batch
+echo "CPU cores $core0,$((core0 + 1)) alone (before the draws):" >> "$log"
+JAX_PLATFORMS=cpu taskset -c "$core0,$((core0 + 1))" python experiments/gpu_bare_step.py 64 >> "$log" 2>&1
 for k in $(seq 0 $((ncpu - 1))); do
-  c0=$((2 + 2 * k))
+  c0=$((core0 + 2 * k))
   JAX_PLATFORMS=cpu taskset -c "$c0,$((c0 + 1))" bash -c "$(declare -f draw); log=$log work=$work; \
-    draw cpu$k $((t_end - SECONDS - 15)) '--replicas 8' $cpu_args --seed $k" &
+    draw cpu$((seed0 + k)) $((t_end - SECONDS - 15)) '--replicas 8' $cpu_args --seed $((seed0 + k))" &
 done
 k=0
 while [ "$gpu_mode" != none ] && [ $((t_end - SECONDS)) -gt 150 ]; do
@@ -61,7 +66,7 @@ while [ "$gpu_mode" != none ] && [ $((t_end - SECONDS)) -gt 150 ]; do
               draw gpu${k}b $((t_end - SECONDS)) "--replicas 8" \
                 --config experiments/configs/default_stage2_10s.toml --init-from $work/gpu${k}a --seed $k ;;
     staged) draw gpu$k $((t_end - SECONDS)) "--replicas 8" --seed $k ;;
-    same) draw gpu$k $((t_end - SECONDS)) "--replicas 8" $cpu_args --seed $((ncpu + k)) ;;
+    same) draw gpu$k $((t_end - SECONDS)) "--replicas 8" $cpu_args --seed $((seed0 + ncpu + k)) ;;
   esac
   k=$((k + 1))
 done

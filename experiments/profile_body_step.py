@@ -22,6 +22,12 @@ save, since XLA fuses across parts), and bare ``mjx.step`` at the same batch:
     no delay barrier  the delay lines' reads not held behind an ``optimization_barrier`` before
                   their write (``delay._held`` as on the CPU; on a GPU XLA may then copy a line
                   before writing it, docs/benchmarks.md)
+    arrow solve   the 9 × 9 solve by block elimination over the uncoupled legs
+                  (``simulation.arrow_solve``, ``[sim] solver = "arrow"``) in place of the
+                  config's Gauss–Jordan (a lever, not a removal)
+    JtKJ elementwise / JtKJ einsum  the contact's Jᵀ F and Jᵀ K J as broadcast products and sums
+                  / as einsums, whatever the backend (``simulation.ELEMENTWISE_JTKJ``; by default
+                  the GPU takes the first, the CPU the second)
 
 Each is also compiled alone and its launched kernels counted
 (:func:`profile_step.count_kernels`: the instructions of the compiled program outside fusions
@@ -58,7 +64,7 @@ from jaxgait.control.base import Composite, Drive  # noqa: E402
 from jaxgait.io import machine_name  # noqa: E402
 
 VARIANTS = ("full", "no CE", "CE 8 bisections", "CE 12 clipped", "no control", "no contact", "rigid only",
-            "no delay barrier")
+            "no delay barrier", "arrow solve", "JtKJ elementwise", "JtKJ einsum")
 
 
 def _ce_step(iters: int, clip: bool):
@@ -88,6 +94,9 @@ PATCHES = {
     "no contact": ((S, "_contact_law", _no_contact_law),),
     "rigid only": (),
     "no delay barrier": ((delay, "_held", lambda ys, buf: (ys, buf)),),
+    "arrow solve": ((S, "gauss_jordan", S.arrow_solve),),
+    "JtKJ elementwise": ((S, "ELEMENTWISE_JTKJ", True),),
+    "JtKJ einsum": ((S, "ELEMENTWISE_JTKJ", False),),
 }
 
 

@@ -473,11 +473,13 @@ FLAT |= {k: ("sim", k) for k in ("dt", "t_final", "robust_samples")}
 #: ``[ga]``, the search's table before ``[search]`` (still accepted): the search's and the
 #: selection's keys of the flat layout.
 _GA_KEYS = {k: v for k, v in FLAT.items() if v[0] in ("search", "selection")}
-#: What a stage of ``stages`` may change: the search, its horizon and its objective (any field of
-#: the ``cost`` table: a curriculum in the cost, e.g. a heavier GRF term once the body walks,
-#: docs/results.md §0.41), not the body or the controller.
+#: What a stage of ``stages`` may change: the search, its horizon, how many rollouts a genome's
+#: cost takes (robust samples, round-off replicas) and its objective (any field of the ``cost``
+#: table: a curriculum in the cost, e.g. a heavier GRF term once the body walks, docs/results.md
+#: §0.41), not the body or the controller.
 STAGE_FIELDS = ("search.population", "search.generations", "search.seed", "search.cma_sigma",
-                "sim.t_final", "sim.robust_samples", "selection.seconds", "selection.candidates")
+                "sim.t_final", "sim.robust_samples", "sim.robust_replicas", "selection.seconds",
+                "selection.candidates")
 #: Tables every field of which a stage may change.
 STAGE_TABLES = ("cost",)
 

@@ -734,7 +734,9 @@ class SimParams:
     #: (``jnp.linalg.solve``, partial pivoting; the default, so saved runs re-simulate as they were
     #: trained) or "gauss" (Gauss–Jordan unrolled over the 9 columns, no pivoting:
     #: ``simulation.gauss_jordan``; the same solution to float round-off, in a few fused kernels
-    #: instead of LU's library calls, for the GPU). A numerical choice.
+    #: instead of LU's library calls, for the GPU) or "arrow" (block elimination over the root and
+    #: the two uncoupled legs with 3 × 3 cofactor inverses: ``simulation.arrow_solve``; not with
+    #: a joint-torque controller part). A numerical choice.
     solver: str = "lu"
     #: Inner loops of the step written out as straight-line code [not in paper] (issue 12 §2),
     #: so that XLA fuses their iterations: "none" (the default; saved runs re-simulate as they
@@ -826,7 +828,7 @@ class SimParams:
             raise ValueError(f"dt ({self.dt}) must not exceed t_final ({self.t_final})")
         for name, allowed in (("integrator", ("implicit", "mjx_euler")), ("robust_reduce", ("max", "mean")),
                               ("robust_design", ("golden", "axes")), ("bookkeeping", ("substep", "body")),
-                              ("solver", ("lu", "gauss")), ("unroll", ("none", "ce", "all"))):
+                              ("solver", ("lu", "gauss", "arrow")), ("unroll", ("none", "ce", "all"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"sim.{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
         if not 1 <= self.robust_samples <= 64:

@@ -228,9 +228,9 @@ def _implicit_terms(st: Statics, params, tables: Tables, state: SimState, pos, J
     controller (if any) are differentiated by ``jax.jacfwd``.
     """
     qpos, qvel = state.qpos, state.qvel
-    q = jnp.einsum("pcq,pc->q", J, grf) + body.joint_limit_torques(qpos, qvel, st.jl)
-    D = (jnp.einsum("pai,pab,pbj->ij", J, K, J)
-         + jnp.diag(body.joint_limit_damping(qpos, qvel, st.jl)))
+    q_c, D_c = contact_generalized(J, K, grf)
+    q = q_c + body.joint_limit_torques(qpos, qvel, st.jl)
+    D = D_c + jnp.diag(body.joint_limit_damping(qpos, qvel, st.jl))
     r = jnp.zeros((2, 3), qpos.dtype)
     parts, sub_states = _torque_parts(st.controller, state.ctrl)
     if parts.parts:
@@ -243,12 +243,42 @@ def _implicit_terms(st: Statics, params, tables: Tables, state: SimState, pos, J
     return q, r, D
 
 
+#: How :func:`contact_generalized` forms Jᵀ F and Jᵀ K J: None (elementwise products and sums on
+#: a GPU, ``jnp.einsum`` elsewhere), True (elementwise everywhere) or False (einsum everywhere).
+#: On a GPU XLA lowers the einsums of the (4, 2, 9) Jacobian to small batched matrix products;
+#: as products and sums over the points they fuse into one reduction (docs/benchmarks.md, "The
+#: contact's Jᵀ K J on the GPU"). The CPU keeps the einsums: the same numbers to round-off, but
+#: not bit for bit, and the CPU's searches are chaotic in the last bits (docs/results.md §0).
+ELEMENTWISE_JTKJ = None
+
+
+def contact_generalized(J, K, grf, elementwise: bool | None = None):
+    """The contact's generalized force Jᵀ F (9,) and its velocity derivative Jᵀ K J (9, 9).
+
+    J: (P, 2, 9) the contact points' Jacobians; K: (P, 2, 2) the blocks ∂F_p/∂v_p; grf: (P, 2).
+    (Jᵀ F)_i = Σ_p Σ_a J_pai F_pa and (Jᵀ K J)_ij = Σ_p Σ_a Σ_b J_pai K_pab J_pbj, either as
+    einsums or (``elementwise``, default :data:`ELEMENTWISE_JTKJ`) as broadcast products
+    summed over p and a.
+    """
+    if elementwise is None:
+        elementwise = ELEMENTWISE_JTKJ
+    if elementwise is None:
+        elementwise = jax.default_backend() == "gpu"
+    if not elementwise:
+        return jnp.einsum("pcq,pc->q", J, grf), jnp.einsum("pai,pab,pbj->ij", J, K, J)
+    KJ = K[:, :, 0, None] * J[:, None, 0, :] + K[:, :, 1, None] * J[:, None, 1, :]   # (P, 2, 9)
+    q = jnp.sum(J * grf[:, :, None], axis=(0, 1))
+    D = jnp.sum(J[:, :, :, None] * KJ[:, :, None, :], axis=(0, 1))
+    return q, D
+
+
 def _implicit_solve(st: Statics, M, D, qfrc_smooth, qpos, qvel):
     """Linearly implicit Euler in the velocity-dependent forces (like MuJoCo's "implicitfast"
     for its own damping): (M - dt D) q̈ = qfrc_smooth, q̇ ← q̇ + dt q̈, q ← q + dt q̇ (hinge and
     slide joints only: exact)."""
     A = M - st.dt * D
-    qacc = jnp.linalg.solve(A, qfrc_smooth) if st.sp.solver == "lu" else gauss_jordan(A, qfrc_smooth)
+    solve = {"lu": jnp.linalg.solve, "gauss": gauss_jordan, "arrow": arrow_solve}[st.sp.solver]
+    qacc = solve(A, qfrc_smooth)
     qvel_new = qvel + st.dt * qacc
     return qpos + st.dt * qvel_new, qvel_new
 
@@ -269,6 +299,44 @@ def gauss_jordan(A, b):
         row = T[k] / T[k, k]
         T = (T - T[:, k:k + 1] * row[None, :]).at[k].set(row)
     return T[:, n]
+
+
+def _inv3(A):
+    """A⁻¹ for A (..., 3, 3) by cofactors, adj(A) / det(A): elementwise arithmetic only."""
+    a, b, c = A[..., 0, 0], A[..., 0, 1], A[..., 0, 2]
+    d, e, f = A[..., 1, 0], A[..., 1, 1], A[..., 1, 2]
+    g, h, i = A[..., 2, 0], A[..., 2, 1], A[..., 2, 2]
+    adj = jnp.stack([jnp.stack([e * i - f * h, c * h - b * i, b * f - c * e], -1),
+                     jnp.stack([f * g - d * i, a * i - c * g, c * d - a * f], -1),
+                     jnp.stack([d * h - e * g, b * g - a * h, a * e - b * d], -1)], -2)
+    det = a * adj[..., 0, 0] + b * adj[..., 1, 0] + c * adj[..., 2, 0]
+    return adj / det[..., None, None]
+
+
+def arrow_solve(A, b):
+    """x (9,) with A x = b for the body's A (9, 9) = M − dt D (``SimParams.solver = "arrow"``),
+    using that the two legs do not couple: A_RL = A_LR = 0 for the right leg's joints 3:6 and
+    the left's 6:9 (the legs are separate branches of the kinematic tree, so M has no leg–leg
+    block, and each foot's contact Jacobian and the joint limits touch the root and their own
+    leg only). With the root r = 0:3 and the legs k ∈ {R, L}, block elimination (the Schur
+    complement of the legs):
+
+        S = A_rr − Σ_k A_rk A_kk⁻¹ A_kr,   x_r = S⁻¹ (b_r − Σ_k A_rk A_kk⁻¹ b_k),
+        x_k = A_kk⁻¹ (b_k − A_kr x_r),
+
+    three 3 × 3 inverses by cofactors (:func:`_inv3`) and small products, no sequential
+    elimination steps: on a GPU it fuses into fewer kernels than :func:`gauss_jordan`'s nine
+    (docs/benchmarks.md). It needs A_kk and S nonsingular, which a positive definite symmetric
+    part gives (the leg blocks and the Schur complement inherit it). A controller part with
+    joint-torque outputs may couple the legs through ∂τ/∂q̇, so the simulator refuses this
+    solver with one (:class:`Simulator`). tests/test_integrator.py checks it against LU."""
+    r, legs = slice(0, 3), (slice(3, 6), slice(6, 9))
+    Ainv = [_inv3(A[k, k]) for k in legs]
+    X = [Ai @ A[k, r] for Ai, k in zip(Ainv, legs)]                  # A_kk⁻¹ A_kr (3, 3)
+    y = [Ai @ b[k] for Ai, k in zip(Ainv, legs)]                     # A_kk⁻¹ b_k (3,)
+    S = A[r, r] - sum(A[r, k] @ Xk for k, Xk in zip(legs, X))
+    x_r = _inv3(S) @ (b[r] - sum(A[r, k] @ yk for k, yk in zip(legs, y)))
+    return jnp.concatenate([x_r] + [yk - Xk @ x_r for Xk, yk in zip(X, y)])
 
 
 def step(st: Statics, mx, data, params: dict, tables: Tables, state: SimState, push=None, rigid=None,
@@ -866,6 +934,10 @@ class Simulator:
         contact_params.check()
         spec = as_spec(controller)
         spec.check()
+        if sim_params.solver == "arrow" and any(getattr(p, "torque_output", False)
+                                                for p in _build(spec).parts):
+            raise ValueError("sim.solver 'arrow' assumes the legs do not couple, which a controller "
+                             "part with joint-torque outputs (reserve) may break: use 'gauss' or 'lu'")
         if muscle_params is None:
             muscle_params = muscle_set(DEFAULT_MUSCLES)
         self.gait = load_gait() if gait is None else gait

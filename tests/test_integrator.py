@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 from jaxgait import body, contact
-from jaxgait.simulation import PAPER_S, _implicit_solve, gauss_jordan
+from jaxgait.simulation import PAPER_S, _implicit_solve, arrow_solve, contact_generalized, gauss_jordan
 
 from _util import initial, simulator, stepper, with_slack_tendons
 
@@ -170,6 +170,17 @@ def test_contact_damping_is_linearly_implicit(kit):
     np.testing.assert_allclose(qpos, q + DT * v1, rtol=0, atol=TOL)
     explicit = v + DT * np.linalg.solve(M, f)
     assert np.abs(explicit - v1).max() > 1e4 * TOL * np.abs(v1).max()
+    # contact_generalized in both forms (einsums: the CPU's; products and sums: the GPU's), with
+    # MuJoCo C's Jacobian and the contact law's own K = dF/dv: J^T F is Q(v), and J^T K J is
+    # the central differences of Q above
+    with jax.enable_x64(True):
+        vel = jnp.asarray(np.einsum("pcq,q->pc", J, v))
+        f_c, _, K = contact.contact_forces_and_jacobian(jnp.asarray(pts), vel, jnp.asarray(anchor),
+                                                        st.body_weight, st.cp)
+        for elementwise in (False, True):
+            q_c, D_c = contact_generalized(jnp.asarray(J), K, f_c, elementwise=elementwise)
+            np.testing.assert_allclose(np.asarray(q_c), Q(v), rtol=0, atol=1e-10 * np.abs(Q(v)).max())
+            np.testing.assert_allclose(np.asarray(D_c), D, rtol=0, atol=1e-6 * np.abs(D).max())
     # SimParams.solver = "gauss" (Gauss-Jordan without pivoting) on this step's own matrix
     # M - dt D (MuJoCo C's M, D by central differences): LU's solution to float64 round-off,
     # and the step's solve dispatches to it
@@ -177,11 +188,40 @@ def test_contact_damping_is_linearly_implicit(kit):
         A = jnp.asarray(M - DT * D)
         x = np.asarray(gauss_jordan(A, jnp.asarray(f)))
         np.testing.assert_allclose(x, np.linalg.solve(M - DT * D, f), rtol=1e-11, atol=0)
-        for solver in ("lu", "gauss"):
+        # SimParams.solver = "arrow" (block elimination over the uncoupled legs): the legs' blocks
+        # of this step's M and D are exactly zero, and its solution is LU's to round-off
+        assert not np.any(M[3:6, 6:9]) and not np.any(M[6:9, 3:6])
+        assert not np.any(D[3:6, 6:9]) and not np.any(D[6:9, 3:6])
+        np.testing.assert_allclose(np.asarray(arrow_solve(A, jnp.asarray(f))),
+                                   np.linalg.solve(M - DT * D, f), rtol=1e-11, atol=0)
+        for solver in ("lu", "gauss", "arrow"):
             st_s = SimpleNamespace(dt=DT, sp=SimpleNamespace(solver=solver))
             _, v_s = _implicit_solve(st_s, jnp.asarray(M), jnp.asarray(D), jnp.asarray(f),
                                      jnp.asarray(q), jnp.asarray(v))
             np.testing.assert_allclose(np.asarray(v_s), v1, rtol=0, atol=1e-12 * np.abs(v1).max())
+
+
+def test_arrow_solve_solves_systems_whose_legs_do_not_couple():
+    """arrow_solve against numpy's LU on 9 x 9 systems with zero leg-leg blocks (A[3:6, 6:9] =
+    A[6:9, 3:6] = 0) and a positive definite symmetric part, up to a condition number of ~1e5
+    (float64): the residual is at round-off. With a leg-leg coupling it is wrong (it ignores
+    those blocks), which is why the simulator refuses it for joint-torque controller parts."""
+    rng = np.random.default_rng(1)
+    mask = np.ones((9, 9)); mask[3:6, 6:9] = mask[6:9, 3:6] = 0.0
+    with jax.enable_x64(True):
+        for k in range(20):
+            B = rng.standard_normal((9, 9)) * mask
+            S = B @ B.T * mask + np.diag(np.logspace(0, k * 0.25, 9))   # SPD, arrowhead
+            W = rng.standard_normal((9, 9)) * mask
+            A = S + 0.3 * (W - W.T)
+            b = rng.standard_normal(9)
+            x = np.asarray(arrow_solve(jnp.asarray(A), jnp.asarray(b)))
+            assert np.linalg.norm(A @ x - b) <= 1e-11 * np.linalg.norm(A) * np.linalg.norm(x), k
+            np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=0,
+                                       atol=1e-12 * np.linalg.cond(A) * np.abs(x).max())
+        A = np.eye(9); A[3, 7] = 0.5                                     # legs coupled
+        x = np.asarray(arrow_solve(jnp.asarray(A), jnp.ones(9)))
+        assert np.linalg.norm(A @ x - 1.0) > 0.4
 
 
 def test_gauss_jordan_solves_matrices_with_a_positive_definite_symmetric_part():
@@ -203,3 +243,15 @@ def test_gauss_jordan_solves_matrices_with_a_positive_definite_symmetric_part():
             np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-13 * np.linalg.cond(A) * np.abs(x_ref).max())
         A = np.eye(9); A[0, 0] = 0.0                                  # zero first pivot
         assert not np.all(np.isfinite(np.asarray(gauss_jordan(jnp.asarray(A), jnp.ones(9)))))
+
+
+def test_simulator_refuses_the_arrow_solver_with_joint_torque_parts():
+    """solver = "arrow" assumes uncoupled legs; a reserve part's ∂τ/∂q̇ may couple them, so the
+    simulator refuses the pair with a one-line message (and takes the arrow solver otherwise)."""
+    from jaxgait.controller import ControllerSpec
+    from jaxgait.params import SimParams
+    from jaxgait.simulation import Simulator
+
+    reserve = ControllerSpec.from_dict({"parts": ["feedforward", "trunk", "reserve"], "genes": ["s"]})
+    with pytest.raises(ValueError, match="arrow.*joint-torque"):
+        Simulator(sim_params=SimParams(t_final=0.1, solver="arrow"), controller=reserve)

@@ -701,6 +701,19 @@ def test_a_stage_may_change_the_cost_and_only_what_it_sets():
     assert second.contact.normal_law == "hunt_crossley"
 
 
+def test_a_stage_may_change_the_round_off_replicas():
+    """A robust first stage and single-rollout later ones (docs/results.md §0.42): a stage's
+    ``sim.robust_replicas`` replaces the one before; the body's step (dt, substeps) stays."""
+    first = jconfig.build_config(overrides={"sim": {"robust_replicas": 2},
+                                            "stages": [{"sim": {"robust_replicas": 1}}]})
+    second = jconfig.stage_config(first)
+    assert (first.sim.robust_replicas, second.sim.robust_replicas) == (2, 1)
+    a, b = _paths(first.to_dict()), _paths(second.to_dict())
+    assert {k for k in a if b[k] != a[k]} == {"sim.robust_replicas", "stage", "stages"}
+    with pytest.raises(jconfig.ConfigError, match="cannot change between stages"):
+        jconfig.build_config(overrides={"stages": [{"sim": {"substeps": 2}}]})
+
+
 def _paths(d: dict) -> dict:
     """A config dict's values by table.field (a table's dict-valued fields whole)."""
     return {f"{k}.{kk}" if isinstance(v, dict) else k: vv for k, v in d.items()
