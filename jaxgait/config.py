@@ -834,8 +834,10 @@ def _check(cfg: TrainConfig) -> None:
 
 
 def _check_genome(cfg: TrainConfig) -> None:
-    """What ties the controller to the search and the feed-forward: its genes and their bounds."""
+    """What ties the controller to the search, the step's solve and the feed-forward: its genes
+    and their bounds."""
     spec, search = cfg.controller, cfg.search
+    spec.check_solver(cfg.sim.solver)
     if cfg.feedforward != "frame" and "feedforward" not in spec.parts:
         raise ValueError(f"feedforward = {cfg.feedforward!r} needs a controller with the "
                          f"'feedforward' part (this one has {list(spec.parts)})")

@@ -149,6 +149,19 @@ class ControllerSpec:
     def clock_obj(self) -> Clock:
         return Clock(mode=self.clock, hold=self.phase_hold)
 
+    @property
+    def joint_torques(self) -> bool:
+        """Whether a part outputs joint torques (the reserve extension: ``torque_output``)."""
+        return any(getattr(p, "torque_output", False) for p in self.build().parts)
+
+    def check_solver(self, solver: str) -> None:
+        """Raise ValueError (one line) if the step's 9 × 9 solve ``SimParams.solver`` cannot serve
+        this controller: "arrow" assumes uncoupled legs, which a joint-torque part's ∂τ/∂q̇ may
+        break (``simulation.arrow_solve``)."""
+        if solver == "arrow" and self.joint_torques:
+            raise ValueError("sim.solver 'arrow' assumes the legs do not couple, which a controller "
+                             "part with joint-torque outputs (reserve) may break: use 'gauss' or 'lu'")
+
     def check(self) -> None:
         """Raise ValueError (one line) for an inconsistent spec."""
         if not self.parts:

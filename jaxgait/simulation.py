@@ -247,7 +247,7 @@ def _implicit_terms(st: Statics, params, tables: Tables, state: SimState, pos, J
 #: a GPU, ``jnp.einsum`` elsewhere), True (elementwise everywhere) or False (einsum everywhere).
 #: On a GPU XLA lowers the einsums of the (4, 2, 9) Jacobian to small batched matrix products;
 #: as products and sums over the points they fuse into one reduction (docs/benchmarks.md, "The
-#: contact's Jᵀ K J on the GPU"). The CPU keeps the einsums: the same numbers to round-off, but
+#: solve and Jᵀ K J"). The CPU keeps the einsums: the same numbers to round-off, but
 #: not bit for bit, and the CPU's searches are chaotic in the last bits (docs/results.md §0).
 ELEMENTWISE_JTKJ = None
 
@@ -328,8 +328,9 @@ def arrow_solve(A, b):
     elimination steps: on a GPU it fuses into fewer kernels than :func:`gauss_jordan`'s nine
     (docs/benchmarks.md). It needs A_kk and S nonsingular, which a positive definite symmetric
     part gives (the leg blocks and the Schur complement inherit it). A controller part with
-    joint-torque outputs may couple the legs through ∂τ/∂q̇, so the simulator refuses this
-    solver with one (:class:`Simulator`). tests/test_integrator.py checks it against LU."""
+    joint-torque outputs may couple the legs through ∂τ/∂q̇, so a config and the simulator
+    refuse this solver with one (:meth:`ControllerSpec.check_solver`). tests/test_integrator.py
+    checks it against LU."""
     r, legs = slice(0, 3), (slice(3, 6), slice(6, 9))
     Ainv = [_inv3(A[k, k]) for k in legs]
     X = [Ai @ A[k, r] for Ai, k in zip(Ainv, legs)]                  # A_kk⁻¹ A_kr (3, 3)
@@ -934,10 +935,7 @@ class Simulator:
         contact_params.check()
         spec = as_spec(controller)
         spec.check()
-        if sim_params.solver == "arrow" and any(getattr(p, "torque_output", False)
-                                                for p in _build(spec).parts):
-            raise ValueError("sim.solver 'arrow' assumes the legs do not couple, which a controller "
-                             "part with joint-torque outputs (reserve) may break: use 'gauss' or 'lu'")
+        spec.check_solver(sim_params.solver)
         if muscle_params is None:
             muscle_params = muscle_set(DEFAULT_MUSCLES)
         self.gait = load_gait() if gait is None else gait

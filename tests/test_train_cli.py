@@ -714,6 +714,15 @@ def test_a_stage_may_change_the_round_off_replicas():
         jconfig.build_config(overrides={"stages": [{"sim": {"substeps": 2}}]})
 
 
+def test_the_arrow_solver_with_a_joint_torque_part_is_refused(capsys, tmp_path):
+    """[sim] solver = "arrow" (uncoupled legs) with the reserve part (whose ∂τ/∂q̇ may couple
+    them): exit 2, one line naming the solver, nothing written."""
+    conf = tmp_path / "arrow.toml"
+    conf.write_text('preset = "walk"\n[sim]\nsolver = "arrow"\n')
+    line = run_bad(capsys, tmp_path, ["--config", str(conf), "--out", str(tmp_path / "run")])
+    assert "arrow" in line and "joint-torque" in line
+
+
 def _paths(d: dict) -> dict:
     """A config dict's values by table.field (a table's dict-valued fields whole)."""
     return {f"{k}.{kk}" if isinstance(v, dict) else k: vv for k, v in d.items()
