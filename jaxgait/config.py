@@ -7,7 +7,7 @@ A :class:`TrainConfig` is one frozen object per stage of a run, each set under i
 of a config file (and in the same layout in result.json and the checkpoint, :meth:`TrainConfig.to_dict`):
 
 * ``[search]`` (:class:`SearchConfig`): ``optimizer``, ``population``, ``generations``, ``seed``,
-  ``lo`` / ``hi``, ``cma_sigma``, ``init_default``, ``init_paper_s`` and the GA's operator
+  ``lo`` / ``hi``, ``cma_sigma``, ``cma_sigma_genes``, ``init_default``, ``init_paper_s`` and the GA's operator
   settings (the fields of :class:`jaxgait.ga.GAOperators`: ``elite``, ``tournament``,
   ``crossover``, ``crossover_rate``, ``sbx_eta``, ``blx_alpha``, ``mutation_sigma``,
   ``mutation_rate``);
@@ -74,6 +74,7 @@ configs of runs made before the controller parts (2026-12-16) are translated exa
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import json
 import math
 import re
@@ -141,6 +142,13 @@ class SearchConfig(GAOperators):
     hi: tuple | None = None
     #: CMA-ES: initial step size in the normalised [0, 1]^D box of the bounds.
     cma_sigma: float = 0.05
+    #: CMA-ES: a factor per gene on that step size (None: 1 for every gene). Gene i starts with
+    #: standard deviation σ0 · f_i · (hi_i − lo_i) (cmaes.CMAParams.std0: C0 = diag(f²)). A config
+    #: gives a table of gene-name patterns (fnmatch) -> factor, e.g. ``{"c0_land_*" = 0.1}``,
+    #: resolved against the genome's genes into a tuple of ``genome_dim`` factors (what a saved
+    #: config holds). For genes that start at a value the search should leave only slowly, such
+    #: as a part added to a controller at its neutral values.
+    cma_sigma_genes: tuple | None = None
     #: Start the search from the controller's default genome (the paper's s for the paper's
     #: controller, the published gains for the reflexes): GA seeds it, CMA-ES centres on it.
     init_default: bool = True
@@ -158,6 +166,8 @@ class SearchConfig(GAOperators):
             raise ValueError(f"search.seed must be >= 0, got {self.seed}")
         if not self.cma_sigma > 0:
             raise ValueError(f"search.cma_sigma must be > 0, got {self.cma_sigma}")
+        if self.cma_sigma_genes is not None and self.optimizer != "cmaes":
+            raise ValueError(f"search.cma_sigma_genes is a setting of optimizer cmaes, not {self.optimizer!r}")
         GAOperators.check(self, self.population, "search")
         return self
 
@@ -166,6 +176,9 @@ class SearchConfig(GAOperators):
         ``dim`` genes."""
         from . import optimizers
         settings = self.operators() if self.optimizer == "ga" else {"sigma0": self.cma_sigma}
+        if self.optimizer == "cmaes" and self.cma_sigma_genes is not None:
+            f, lo, hi = (np.asarray(v, float) for v in (self.cma_sigma_genes, self.lo, self.hi))
+            settings["std0"] = tuple(float(x) for x in self.cma_sigma * f * (hi - lo))
         return optimizers.get(self.optimizer).make_params(self.population, self.lo, self.hi, dim,
                                                           **settings)
 
@@ -682,8 +695,33 @@ def _make(values: dict) -> TrainConfig:
         v = search.get(k)
         search[k] = tuple(float(x) for x in default) if v is None else \
             _bounds(f"search.{k}", v, spec.genome_dim, spec.genes)
+    if search.get("cma_sigma_genes") is not None:
+        search["cma_sigma_genes"] = _sigma_factors(search["cma_sigma_genes"], spec.gene_names())
     kw["search"] = SearchConfig(**search)
     return TrainConfig(**kw)
+
+
+def _sigma_factors(v, names: list[str]) -> tuple[float, ...]:
+    """``search.cma_sigma_genes``: a table of gene-name patterns (fnmatch) -> factor, each
+    pattern matching at least one gene, a later pattern over an earlier one (the rest 1); or
+    the resolved list of one factor per gene (a saved config). Each factor finite and > 0."""
+    name, n = "search.cma_sigma_genes", len(names)
+    if isinstance(v, dict):
+        out = [1.0] * n
+        for pat, f in v.items():
+            hit = [i for i, g in enumerate(names) if fnmatch.fnmatchcase(g, str(pat))]
+            if not hit:
+                raise ConfigError(f"{name}: pattern {pat!r} matches no gene (the genes: {', '.join(names)})")
+            if isinstance(f, bool) or not isinstance(f, (int, float)):
+                raise ConfigError(f"{name}[{pat!r}] must be a number, got {f!r}")
+            for i in hit:
+                out[i] = float(f)
+    else:
+        out = list(_bounds(name, v, n, names))
+    bad = [(g, f) for g, f in zip(names, out) if not (math.isfinite(f) and f > 0)]
+    if bad:
+        raise ConfigError(f"{name}: the factor of {bad[0][0]} must be finite and > 0, got {bad[0][1]}")
+    return tuple(out)
 
 
 def _stages(v) -> tuple:
@@ -737,7 +775,7 @@ def _coerce(values: dict) -> dict:
 
 def _table_value(table: str, key: str, v):
     name = f"{table}.{key}"
-    if table == "controller" or name in ("search.lo", "search.hi"):
+    if table == "controller" or name in ("search.lo", "search.hi", "search.cma_sigma_genes"):
         return v                                   # checked by ControllerSpec / against the genome
     if table == "muscle":                          # typed by the MuscleParams field it overrides
         v = _typed(name, MuscleParams.__dataclass_fields__[key].default, v)

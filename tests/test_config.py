@@ -23,6 +23,10 @@ STRINGS = ("cmaes", "blx", "mjx_euler", "body", "gauss", "ce", "mean", "axes", "
            "elsewhere/run", "gait.csv")
 
 
+#: Other fields of the same table that a field needs (the quick preset runs the GA).
+NEEDS = {("search", "cma_sigma_genes"): {"optimizer": "cmaes"}}
+
+
 def _toml(value) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -44,7 +48,7 @@ def _candidates(default):
 
 
 def _expected(table, name, value):
-    if (table, name) in (("search", "lo"), ("search", "hi")):
+    if (table, name) in (("search", "lo"), ("search", "hi"), ("search", "cma_sigma_genes")):
         return (float(value),) * 9
     if isinstance(value, list):
         return tuple(value)
@@ -59,7 +63,8 @@ def _settings():
         for f in dataclasses.fields(jconfig.TABLES[table]):
             for v in _candidates(getattr(getattr(quick, table), f.name)):
                 try:
-                    jconfig.build_config(preset="quick", file_values={table: {f.name: v}})
+                    jconfig.build_config(preset="quick", file_values={
+                        table: {**NEEDS.get((table, f.name), {}), f.name: v}})
                 except jconfig.ConfigError:
                     continue
                 out.append((table, f.name, v))
@@ -85,19 +90,22 @@ def test_every_field_is_settable_under_its_table(tmp_path, table, name, value):
     layout of older files (and ``[ga]`` for the search) builds the same config."""
     assert value is not None, f"no value of {table}.{name} is accepted"
     f = tmp_path / "c.toml"
-    f.write_text(f'preset = "quick"\n[{table}]\n{name} = {_toml(value)}\n')
+    needs = NEEDS.get((table, name), {})
+    extra = "".join(f"{k} = {_toml(v)}\n" for k, v in needs.items())
+    f.write_text(f'preset = "quick"\n[{table}]\n{extra}{name} = {_toml(value)}\n')
     cfg = jconfig.build_config(file_values=jconfig.load_config_file(f))
     assert getattr(getattr(cfg, table), name) == _expected(table, name, value)
-    assert getattr(cfg, table) != getattr(jconfig.build_config(preset="quick"), table)
+    below = jconfig.build_config(preset="quick", file_values={table: dict(needs)} if needs else None)
+    assert getattr(cfg, table) != getattr(below, table)
     assert jconfig.TrainConfig.from_dict(cfg.to_dict()) == cfg
     flat = [k for k, path in jconfig.FLAT.items() if path == (table, name)]
     for k in flat:
-        f.write_text(f'preset = "quick"\n{k} = {_toml(value)}\n')
+        f.write_text(f'preset = "quick"\n{extra}{k} = {_toml(value)}\n')
         assert jconfig.build_config(file_values=jconfig.load_config_file(f)) == cfg, k
         assert jconfig.config_value(cfg, k) == _expected(table, name, value)
     if table == "search" or table == "selection":
         for k in flat:
-            f.write_text(f'preset = "quick"\n[ga]\n{k} = {_toml(value)}\n')
+            f.write_text(f'preset = "quick"\n[ga]\n{extra}{k} = {_toml(value)}\n')
             assert jconfig.build_config(file_values=jconfig.load_config_file(f)) == cfg, k
 
 

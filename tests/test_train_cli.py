@@ -826,3 +826,34 @@ def test_committed_configs_still_build_the_step_their_results_were_trained_with(
     for k in ("substeps", "bookkeeping", "solver", "unroll", "unroll_body", "decimation", "dt"):
         if k not in skip:
             assert getattr(now, k) == getattr(trained, k), k
+
+
+def test_cma_sigma_genes_scale_the_first_generation_spread_of_the_named_genes(capsys, tmp_path):
+    """``[search] cma_sigma_genes`` (gene-name patterns -> factor): the first CMA-ES generation's
+    samples of the matched genes spread with σ0 · f · (hi − lo), the others with σ0 · (hi − lo);
+    the saved config holds the resolved factors and rebuilds the same search; a pattern that
+    matches no gene, or the setting with the GA, is refused with exit 2 and one line."""
+    import jax
+    from jaxgait import cmaes
+    ctrl = {"parts": ["reflex", "landing"], "genes": "ALL"}
+    cfg = jconfig.build_config(overrides={"controller": ctrl, "search": {
+        "population": 4000, "cma_sigma_genes": {"c0_land_*": 0.1, "land_pos": 0.25}}})
+    names = cfg.controller.gene_names()
+    f = np.ones(len(names))
+    f[[i for i, g in enumerate(names) if g.startswith("c0_land_")]] = 0.1
+    f[names.index("land_pos")] = 0.25
+    assert cfg.search.cma_sigma_genes == tuple(f)
+    assert jconfig.TrainConfig.from_dict(cfg.to_dict()).search == cfg.search
+    p = cfg.search_params()
+    pop, _ = cmaes.ask(cmaes.init(jax.random.PRNGKey(3), p, cfg.start_genome()), p)
+    spread = np.std(np.asarray(pop, np.float64), axis=0)
+    lo, hi = np.asarray(cfg.search.lo), np.asarray(cfg.search.hi)
+    for g in ("c0_land_HAM", "c0_land_VAS", "land_pos", "trunk_kp"):   # starts inside the box
+        i = names.index(g)
+        assert spread[i] == pytest.approx(cfg.search.cma_sigma * f[i] * (hi[i] - lo[i]), rel=0.06), g
+    for text, needle in (('[search]\ncma_sigma_genes = {"c0_lnd_*" = 0.1}\n', "c0_lnd_*"),
+                         ('preset = "quick"\n[search]\ncma_sigma_genes = {"s*" = 0.1}\n', "cmaes")):
+        conf = tmp_path / "sig.toml"
+        conf.write_text(text)
+        line = run_bad(capsys, tmp_path, ["--config", str(conf), "--out", str(tmp_path / "run")])
+        assert "cma_sigma_genes" in line and needle in line
