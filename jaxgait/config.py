@@ -607,11 +607,18 @@ def _load_with_bases(p: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
     return merge_tables(nest(parent, f"{src}: base {base!r}"), nest(d, src))
 
 
-def merge_tables(below: dict, above: dict) -> dict:
-    """``above`` laid over ``below``: dicts merged key by key recursively, other values replaced."""
+#: Table-valued fields that a file replaces whole over its base (their entries' order matters:
+#: in ``search.cma_sigma_genes`` a later pattern wins over an earlier one).
+WHOLE_TABLES = (("search", "cma_sigma_genes"),)
+
+
+def merge_tables(below: dict, above: dict, path: tuple = ()) -> dict:
+    """``above`` laid over ``below``: dicts merged key by key recursively (but those of
+    :data:`WHOLE_TABLES`, replaced), other values replaced."""
     out = dict(below)
     for k, v in above.items():
-        out[k] = merge_tables(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        merge = isinstance(v, dict) and isinstance(out.get(k), dict) and path + (k,) not in WHOLE_TABLES
+        out[k] = merge_tables(out[k], v, path + (k,)) if merge else v
     return out
 
 
@@ -701,11 +708,14 @@ def _make(values: dict) -> TrainConfig:
     return TrainConfig(**kw)
 
 
-def _sigma_factors(v, names: list[str]) -> tuple[float, ...]:
+def _sigma_factors(v, names: list[str]) -> tuple[float, ...] | None:
     """``search.cma_sigma_genes``: a table of gene-name patterns (fnmatch) -> factor, each
-    pattern matching at least one gene, a later pattern over an earlier one (the rest 1); or
-    the resolved list of one factor per gene (a saved config). Each factor finite and > 0."""
+    pattern matching at least one gene, a later pattern over an earlier one (the rest 1; a file
+    replaces its base's table whole, :data:`WHOLE_TABLES`; an empty table is None); or the
+    resolved list of one factor per gene (a saved config). Each factor finite and > 0."""
     name, n = "search.cma_sigma_genes", len(names)
+    if isinstance(v, dict) and not v:
+        return None                                # an empty table: every factor 1, C0 = I
     if isinstance(v, dict):
         out = [1.0] * n
         for pat, f in v.items():

@@ -851,7 +851,18 @@ def test_cma_sigma_genes_scale_the_first_generation_spread_of_the_named_genes(ca
     for g in ("c0_land_HAM", "c0_land_VAS", "land_pos", "trunk_kp"):   # starts inside the box
         i = names.index(g)
         assert spread[i] == pytest.approx(cfg.search.cma_sigma * f[i] * (hi[i] - lo[i]), rel=0.06), g
+    # a later pattern wins, also over a base file's table, which the file's replaces whole
+    (tmp_path / "base.toml").write_text('[controller]\nparts = ["reflex", "landing"]\ngenes = "ALL"\n'
+                                        '[search]\ncma_sigma_genes = {c0_land_HAM = 0.5, land_pos = 0.5}\n')
+    (tmp_path / "over.toml").write_text('base = "base.toml"\n[search]\n'
+                                        'cma_sigma_genes = {"*_land_*" = 0.2, c0_land_HAM = 0.3}\n')
+    over = jconfig.build_config(file_values=jconfig.load_config_file(tmp_path / "over.toml"))
+    got = dict(zip(names, over.search.cma_sigma_genes))
+    assert (got["c0_land_HAM"], got["c0_land_VAS"], got["land_pos"], got["trunk_kp"]) == (0.3, 0.2, 1.0, 1.0)
+    assert jconfig.build_config(overrides={"search": {"cma_sigma_genes": {}}}).search_params().std0 is None
     for text, needle in (('[search]\ncma_sigma_genes = {"c0_lnd_*" = 0.1}\n', "c0_lnd_*"),
+                         ('[search]\ncma_sigma_genes = {"ta_*" = 0}\n', "ta_gl"),
+                         ('[search]\ncma_sigma_genes = {"ta_*" = "small"}\n', "ta_*"),
                          ('preset = "quick"\n[search]\ncma_sigma_genes = {"s*" = 0.1}\n', "cmaes")):
         conf = tmp_path / "sig.toml"
         conf.write_text(text)
