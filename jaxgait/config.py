@@ -101,7 +101,11 @@ OPTIMIZERS = ("ga", "cmaes")
 #: generation at population 32 runs 1.9 × the plain step on the 2-core EPYC, and 15 draws of the
 #: default search with it walked 30 s in 12 (7 of 7 on the EPYC), against 3 of 6 with the plain step
 #: (docs/results.md §0.29). Every other preset keeps the plain step (PLAIN_SIM).
-DEFAULT_SIM = {"substeps": 4, "bookkeeping": "body", "solver": "gauss", "decimation": 20}
+#: Since 2026-12-24 night also the compacted early exit (SimParams.compact_tile = 4, compact_tiles
+#: = 4: once at most 16 of the 32 individuals are alive, only tiles of 4 live ones are stepped),
+#: 2.04 x on the search's own populations (docs/benchmarks.md, "Compaction").
+DEFAULT_SIM = {"substeps": 4, "bookkeeping": "body", "solver": "gauss", "decimation": 20,
+               "compact_tile": 4, "compact_tiles": 4}
 #: A preset's ``sim`` table that keeps SimParams' own defaults: MJX at every step of dt, LU.
 PLAIN_SIM: dict = {}
 

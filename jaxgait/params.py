@@ -801,6 +801,19 @@ class SimParams:
     #: Steps per chunk of the early-exit rollout (the GA cost stops once every individual of
     #: the batch has fallen, checked every ``chunk`` steps).
     chunk: int = 400
+    #: Compaction of the early-exit rollout [not in paper] (issue 12 §2, "fallen individuals keep
+    #: being simulated"): 0 (the default) steps the whole batch until its last individual has
+    #: fallen. B > 0: at every chunk the live rollouts are sorted to the front, and when at most
+    #: ``compact_tiles`` × B of them are alive, only ⌈n_alive / B⌉ tiles of B rollouts are stepped
+    #: (gathered, stepped as one vmapped batch of B, scattered back), the others, all frozen, are
+    #: left as they are. Each rollout takes the same steps in the same order; only the batch it is
+    #: stepped in changes, which on the CPU keeps the result bit for bit (tests/test_simulation.py)
+    #: and may move float round-off elsewhere. Costs one more compilation of the chunk (batch B).
+    #: The cost path only (``Simulator.cost``, ``cost_fn(early_exit=True)``). Meant for one
+    #: device: with the population sharded over several (jaxgait.sharding) the sort and the
+    #: gathers span the devices, which is correct but moves the states between them.
+    compact_tile: int = 0
+    compact_tiles: int = 4
     #: Steps per ``jax.checkpoint`` segment of the differentiable rollout [not in paper]
     #: (``Simulator.cost_fn(early_exit=False)``, the path of ``jax.grad`` and ``--refine-steps``):
     #: reverse mode then stores one state per segment and recomputes a segment's steps while it
@@ -816,7 +829,8 @@ class SimParams:
         """ValueError (one line) on a choice the rollout does not know (integrator,
         robust_reduce, robust_design), a robust push without a valid window, or a ``substeps``
         that is not an integer >= 1 or, when > 1, is not with the implicit integrator or does not
-        divide t_final / dt, ``decimation``, ``chunk`` and ``remat_chunk`` (an integer >= 0).
+        divide t_final / dt, ``decimation``, ``chunk`` and ``remat_chunk`` (an integer >= 0);
+        ``compact_tile`` an integer >= 0, ``compact_tiles`` >= 1.
         Also: t_final > 0, 0 < dt <= DT_MAX, dt <= t_final, 1 <= robust_samples <= 64,
         1 <= robust_replicas <= 64, 0 <= robust_replica_jitter <= 0.1. Called by the config's validation,
         ``evaluate`` and the Simulator (the one place these are checked)."""
@@ -849,6 +863,10 @@ class SimParams:
         r = self.remat_chunk
         if isinstance(r, bool) or not isinstance(r, int) or r < 0:
             raise ValueError(f"sim.remat_chunk must be an integer >= 0, got {r!r}")
+        for name in ("compact_tile", "compact_tiles"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if name == "compact_tile" else 1):
+                raise ValueError(f"sim.{name} must be an integer >= {0 if name == 'compact_tile' else 1}, got {v!r}")
         if n == 1:
             return
         if self.integrator != "implicit":
@@ -863,10 +881,11 @@ class SimParams:
 #: The numerical choices of SimParams that every config records in its ``sim`` table
 #: (config.build_config), so that a saved run keeps them whatever the defaults become, and the
 #: values of the runs saved before they were recorded (the solver and loops since 2026-12-21,
-#: the sub-steps and bookkeeping since 2026-12-22; the defaults then, which are still
+#: the sub-steps and bookkeeping since 2026-12-22, the compaction since 2026-12-24; the defaults then, which are still
 #: SimParams' own: the default run's ``[sim]`` table, config.DEFAULT_SIM, differs from them).
-RECORDED_SIM = ("solver", "unroll", "unroll_body", "substeps", "bookkeeping")
-LEGACY_SIM = {"solver": "lu", "unroll": "none", "unroll_body": 1, "substeps": 1, "bookkeeping": "substep"}
+RECORDED_SIM = ("solver", "unroll", "unroll_body", "substeps", "bookkeeping", "compact_tile", "compact_tiles")
+LEGACY_SIM = {"solver": "lu", "unroll": "none", "unroll_body": 1, "substeps": 1, "bookkeeping": "substep",
+              "compact_tile": 0, "compact_tiles": 4}
 
 
 @dataclass(frozen=True)

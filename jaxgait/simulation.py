@@ -871,6 +871,75 @@ def _chunked(one, state: SimState, n_steps: int, chunk: int, unroll: int = 1) ->
     return state
 
 
+def rollout_compacted(st: Statics, mx, data0, genomes, tables: Tables, q0_legs, qd0_legs, speeds,
+                      n_steps: int, dpitches, pushes=None) -> Summary:
+    """N rollouts at once, each stopped when it falls, with the batch compacted
+    (``SimParams.compact_tile`` = B > 0): the early-exit cost path of :meth:`Simulator.cost`.
+
+    genomes: (N, genome_dim); speeds, dpitches: (N,) initial speed (m/s) and pitch offset (rad);
+    pushes: None (SimParams.push_*) or (N, 3) (F, t0, duration). Returns a :class:`Summary` with
+    a leading axis N, each row the one :func:`rollout_one` (``early_exit=True``) gives: the
+    body steps run in chunks of ``SimParams.chunk`` steps; before each, the live rollouts are
+    sorted to the front, and when n_alive <= ``compact_tiles`` · B (and ⌈n_alive / B⌉ B <= N) only
+    ⌈n_alive / B⌉ tiles of B are stepped, else the whole batch; a frozen rollout stepped in a
+    tile stays frozen (:func:`_freeze`). The loop ends when none is alive or at t_f."""
+    sp = st.sp
+    n = int(sp.substeps)
+    params = jax.vmap(st.spec.param_dict)(genomes)
+    state = jax.vmap(lambda p, v, dp: initial_state(st, p, tables, q0_legs, qd0_legs, v, dp))(
+        params, speeds, dpitches)
+    args = (params, pushes)
+
+    def steps(length, unroll=1):
+        def run(a, s):
+            p, push = a
+            body = lambda c, _: (body_step(st, mx, data0, p, tables, c, push)[0], None)
+            return jax.lax.scan(body, s, None, length=length, unroll=unroll)[0]
+        return jax.vmap(run)
+
+    n_body = n_steps // n
+    chunk = max(1, min(int(sp.chunk) // n, n_body))
+    n_chunks, rest = divmod(n_body, chunk)
+    state = _compacted(steps(chunk, sp.unroll_body), state, args, n_chunks, int(sp.compact_tile), int(sp.compact_tiles))
+    if rest:
+        state = steps(rest)(args, state)
+    return jax.vmap(lambda s: _summarize(st, s, None, tables))(state)
+
+
+def _take(tree, idx):
+    return jax.tree_util.tree_map(lambda x: x[idx], tree)
+
+
+def _compacted(run, state: SimState, args, n_chunks: int, tile: int, max_tiles: int) -> SimState:
+    """``n_chunks`` calls of ``run(args, state)`` (a vmapped chunk of steps) on a batched state,
+    until no rollout is alive; a call with at most ``max_tiles`` · ``tile`` alive steps only
+    ⌈n_alive / tile⌉ tiles of ``tile`` rollouts, the live ones sorted first (stable)."""
+    N = state.alive.shape[0]
+    tile = min(tile, N)
+    limit = min(max_tiles, N // tile) * tile          # so that ⌈n/tile⌉ tiles stay within N
+
+    def tiles(s):
+        order = jnp.argsort(~s.alive, stable=True)
+        n_tiles = (jnp.sum(s.alive) + tile - 1) // tile
+
+        def one_tile(j, s):
+            idx = jax.lax.dynamic_slice(order, (j * tile,), (tile,))
+            sub = run(_take(args, idx), _take(s, idx))
+            return jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y), s, sub)
+        return jax.lax.fori_loop(0, n_tiles, one_tile, s)
+
+    def cond(c):
+        i, s = c
+        return (i < n_chunks) & jnp.any(s.alive)
+
+    def body_(c):
+        i, s = c
+        few = jnp.sum(s.alive) <= limit
+        return i + 1, jax.lax.cond(few, tiles, lambda s: run(args, s), s)
+
+    return jax.lax.while_loop(cond, body_, (jnp.asarray(0), state))[1]
+
+
 def _checkpointed(one, state: SimState, n_steps: int, chunk: int) -> SimState:
     """``n_steps`` steps as a scan over segments of ``chunk`` steps, each under
     ``jax.checkpoint`` (SimParams.remat_chunk): the same steps in the same order, so the same
@@ -1044,7 +1113,9 @@ class Simulator:
         if R > 1:                                    # (P·R, G): each genome's replicas in a row
             rel = jnp.asarray(1.0 + self.replica_offsets(), self.dtype)
             s_batch = (s_batch[:, None, :] * rel[None]).reshape(P * R, -1)
-        if sp.robust_samples <= 1:
+        if early_exit and sp.compact_tile:
+            out = self._compacted_rollouts(s_batch)
+        elif sp.robust_samples <= 1:
             out = jax.vmap(lambda s: self._rollout(s, early_exit=early_exit))(s_batch)
         else:
             # Robustness (SimParams.robust_samples): vmap over individual × perturbation.
@@ -1057,6 +1128,23 @@ class Simulator:
         c = cost_fn(out, self.l_dist, self.cost_params).reshape(P, -1)   # (P, R·K)
         c = jnp.max(c, axis=1) if sp.robust_reduce == "max" else jnp.mean(c, axis=1)   # exact for R·K = 1
         return (c, _horizon_fraction(out, self.t_final)) if with_horizon else c
+
+    def _compacted_rollouts(self, s_batch):
+        """The early-exit rollouts of ``_cost_impl`` (s_batch (M, G), each under every robust
+        sample) through :func:`rollout_compacted`, as one flat batch of M · K rollouts; the
+        Summary's leading shape is (M,) or (M, K) as in the vmapped path."""
+        M, K = s_batch.shape[0], max(int(self.sim_params.robust_samples), 1)
+        v0 = jnp.asarray(self.gait.speed, self.dtype)
+        if K == 1:
+            g, fv, dp, push = s_batch, jnp.ones(M, self.dtype), jnp.zeros(M, self.dtype), None
+        else:
+            fv, dp, push = self._perturbations()
+            g = jnp.repeat(s_batch, K, axis=0)
+            fv, dp = jnp.tile(fv, M), jnp.tile(dp, M)
+            push = jnp.tile(push, (M, 1)) if self._robust_pushes else None
+        out = rollout_compacted(self.statics, self.mx, self.data0, g, self.tables, self._q0, self._qd0,
+                                v0 * fv, self.n_steps, dp, push)
+        return out if K == 1 else jax.tree_util.tree_map(lambda x: x.reshape((M, K) + x.shape[1:]), out)
 
     # public API -----------------------------------------------------------------------------
     def _check(self, s_batch):

@@ -88,6 +88,8 @@ def test_bad_flags(capsys, tmp_path, argv, needle):
     ("unroll.toml", "[sim]\nunroll = \"everything\"\n", "sim.unroll"),
     ("unroll_body.toml", "[sim]\nunroll_body = 0\n", "sim.unroll_body"),
     ("remat_negative.toml", "[sim]\nremat_chunk = -400\n", "remat_chunk"),
+    ("compact_tile.toml", "[sim]\ncompact_tile = -4\n", "sim.compact_tile"),
+    ("compact_tiles.toml", "[sim]\ncompact_tile = 4\ncompact_tiles = 0\n", "sim.compact_tiles"),
     ("remat_substeps.toml", "[sim]\nsubsteps = 4\ndecimation = 20\nremat_chunk = 402\n",
      "remat_chunk = 402"),
     ("contact_key.toml", "[contact]\nky = 100.0\n", "contact.ky"),
@@ -347,8 +349,11 @@ def test_gpu_presets_solve_by_gauss_jordan_and_saved_runs_keep_their_solver():
         assert (sp.solver, sp.unroll, sp.substeps) == ("gauss", "all", 1), name
     for name in ("default", "reflex"):
         sp = jconfig.build_config(preset=name).sim_params()
-        assert (sp.solver, sp.unroll, sp.substeps, sp.bookkeeping, sp.decimation) == \
-            ("gauss", "none", 4, "body", 20), name
+        assert (sp.solver, sp.unroll, sp.substeps, sp.bookkeeping, sp.decimation, sp.compact_tile) == \
+            ("gauss", "none", 4, "body", 20, 4), name
+    for name in ("quick", "walk", "walk-track", "hybrid", "reflex-5s", "paper"):
+        sp = jconfig.build_config(preset=name).sim_params()
+        assert sp.compact_tile == 0, name
     for name in ("quick", "walk", "walk-track", "hybrid", "reflex-5s"):
         sp = jconfig.build_config(preset=name).sim_params()
         assert (sp.solver, sp.unroll, sp.substeps, sp.bookkeeping) == ("lu", "none", 1, "substep"), name
@@ -366,6 +371,10 @@ def test_gpu_presets_solve_by_gauss_jordan_and_saved_runs_keep_their_solver():
     del old["sim"]["substeps"], old["sim"]["bookkeeping"]
     sp = jconfig.TrainConfig.from_dict(old).sim_params()
     assert (sp.substeps, sp.bookkeeping, sp.solver) == (1, "substep", "lu")
+    # one saved before the compaction (2026-12-24 night) keeps the whole-batch early exit
+    before = dict(default_run, sim={k: v for k, v in default_run["sim"].items() if not k.startswith("compact")})
+    assert default_run["sim"]["compact_tile"] == 4
+    assert jconfig.TrainConfig.from_dict(before).sim_params().compact_tile == 0
     # a recorded choice survives a change of the default
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(jconfig, "DEFAULT_SIM", {**jconfig.DEFAULT_SIM, "solver": "lu", "substeps": 2})
@@ -813,17 +822,20 @@ def test_selection_keeps_the_start_genome_when_the_search_found_nothing_better()
     # searched on the CPU with the reflex-gpu preset before its loops were unrolled (2026-12-21):
     # the preset now names unroll = "all", which the CPU backend ignores (simulation._unroll)
     ("reflex_cpu_axes_hc", "cpu_reflex_axes_hc", ("unroll",)),
+    # preset "default", searched before the default run's early exit was compacted (2026-12-24)
+    ("default_landing", "cpu_default_landing_s0", ()),
+    ("default_hc_landing", "cpu_default_hc_landing_s0", ()),
 ])
 def test_committed_configs_still_build_the_step_their_results_were_trained_with(config_file, result_dir, skip):
     """A config file in experiments/configs, loaded today, gives the numerical step (sub-steps,
-    bookkeeping, solver, loops, decimation, dt) that the committed result it made recorded, so
+    bookkeeping, solver, loops, decimation, dt, compaction) that the committed result it made recorded, so
     the documented command re-runs that search whatever the default run's step has become."""
     root = Path(__file__).resolve().parent.parent / "experiments"
     cfg = jconfig.build_config(file_values=jconfig.load_config_file(root / "configs" / f"{config_file}.toml"))
     saved = json.loads((root / "results" / result_dir / "result.json").read_text())["config"]
     trained = jconfig.TrainConfig.from_dict(saved).sim_params()
     now = cfg.sim_params()
-    for k in ("substeps", "bookkeeping", "solver", "unroll", "unroll_body", "decimation", "dt"):
+    for k in ("substeps", "bookkeeping", "solver", "unroll", "unroll_body", "decimation", "dt", "compact_tile"):
         if k not in skip:
             assert getattr(now, k) == getattr(trained, k), k
 
