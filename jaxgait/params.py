@@ -806,9 +806,11 @@ class SimParams:
     #: fallen. B > 0: at every chunk the live rollouts are sorted to the front, and when at most
     #: ``compact_tiles`` × B of them are alive, only ⌈n_alive / B⌉ tiles of B rollouts are stepped
     #: (gathered, stepped as one vmapped batch of B, scattered back), the others, all frozen, are
-    #: left as they are. Each rollout takes the same steps in the same order; only the batch it is
-    #: stepped in changes, which on the CPU keeps the result bit for bit (tests/test_simulation.py)
-    #: and may move float round-off elsewhere. Costs one more compilation of the chunk (batch B).
+    #: left as they are. Each rollout takes the same steps in the same order; only the program and
+    #: the batch it is stepped in change: in float64 the costs agree to 1e-12
+    #: (tests/test_simulation.py), in float32 the round-off moves (74 % of the default search's
+    #: costs bit for bit). Costs one more compilation of the chunk (batch B); a batch of at most
+    #: B rollouts is stepped whole.
     #: The cost path only (``Simulator.cost``, ``cost_fn(early_exit=True)``). Meant for one
     #: device: with the population sharded over several (jaxgait.sharding) the sort and the
     #: gathers span the devices, which is correct but moves the states between them.

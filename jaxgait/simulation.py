@@ -913,10 +913,10 @@ def _take(tree, idx):
 def _compacted(run, state: SimState, args, n_chunks: int, tile: int, max_tiles: int) -> SimState:
     """``n_chunks`` calls of ``run(args, state)`` (a vmapped chunk of steps) on a batched state,
     until no rollout is alive; a call with at most ``max_tiles`` · ``tile`` alive steps only
-    ⌈n_alive / tile⌉ tiles of ``tile`` rollouts, the live ones sorted first (stable)."""
+    ⌈n_alive / tile⌉ tiles of ``tile`` rollouts, the live ones sorted first (stable). A batch of
+    at most ``tile`` rollouts is always stepped whole (one compiled batch size)."""
     N = state.alive.shape[0]
-    tile = min(tile, N)
-    limit = min(max_tiles, N // tile) * tile          # so that ⌈n/tile⌉ tiles stay within N
+    limit = min(max_tiles, N // tile) * tile if 0 < tile < N else 0   # ⌈n/tile⌉ tiles within N
 
     def tiles(s):
         order = jnp.argsort(~s.alive, stable=True)
@@ -934,8 +934,9 @@ def _compacted(run, state: SimState, args, n_chunks: int, tile: int, max_tiles: 
 
     def body_(c):
         i, s = c
-        few = jnp.sum(s.alive) <= limit
-        return i + 1, jax.lax.cond(few, tiles, lambda s: run(args, s), s)
+        if not limit:                                 # a batch no larger than a tile: whole
+            return i + 1, run(args, s)
+        return i + 1, jax.lax.cond(jnp.sum(s.alive) <= limit, tiles, lambda s: run(args, s), s)
 
     return jax.lax.while_loop(cond, body_, (jnp.asarray(0), state))[1]
 

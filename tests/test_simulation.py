@@ -171,28 +171,31 @@ def test_compacted_rollouts_are_the_batch_rollouts_in_float64():
     (live rollouts sorted to the front, only tiles of B stepped once few are alive) takes every
     rollout through the same steps as the whole-batch path, so in float64 (where the batch a row
     is stepped in does not move its round-off) the costs agree to 1e-12 and the fall times
-    exactly; with 2 robust samples (the (P, K) reshape) and a NaN individual, which stays
-    flagged and frozen (its cost the worst) without reaching the tiles it is stepped in. The
-    fall times are spread so that chunks with 1..4 of the 14 rollouts alive run (the tile
-    branch), and each B = 2 tile then holds a frozen row beside a live one whenever an odd
-    number is alive."""
+    exactly. With the default run's step (4 sub-steps, body-rate bookkeeping), a chunk that does
+    not divide the horizon (the rest steps), the 6 samples of the "axes" design (pushes
+    included, the (P, K) reshape) and a NaN individual, which stays flagged and frozen (its
+    cost the worst) without reaching the tiles it is stepped in. The fall times are spread so
+    that chunks with 1..4 of the 36 rollouts alive run (the tile branch), and each B = 2 tile
+    then holds a frozen row beside a live one whenever an odd number is alive."""
+    kw = dict(t_final=0.6, chunk=28, substeps=4, bookkeeping="body", decimation=20, robust_samples=6,
+              robust_design="axes", robust_push=80.0, robust_push_t0=0.2, compact_tiles=2)
     with jax.enable_x64(True):
-        sims = [S.Simulator(sim_params=SimParams(t_final=0.8, chunk=40, robust_samples=2, compact_tile=b,
-                                                 compact_tiles=2), dtype=jnp.float64) for b in (0, 2)]
-        batch = jnp.asarray(np.concatenate([PAPER_S[None] * np.array([[1.0], [0.5], [1.5], [0.8], [1.2], [0.3]]),
+        sims = [S.Simulator(sim_params=SimParams(**kw, compact_tile=b), dtype=jnp.float64) for b in (0, 2)]
+        batch = jnp.asarray(np.concatenate([PAPER_S[None] * np.array([[1.0], [0.5], [1.5], [0.8], [0.3]]),
                                             S_NAN[None]]), jnp.float64)
         c_ref, c_new = (np.asarray(jax.jit(sim.cost_fn(early_exit=True))(batch)) for sim in sims)
         out = jax.jit(sims[1]._compacted_rollouts)(batch)
-        ref = jax.jit(jax.vmap(lambda g: jax.vmap(lambda fv, dp: sims[0]._rollout(g, fv, dp, early_exit=True))(
-            *sims[0]._perturbations()[:2])))(batch)
-    assert out.fall_time.shape == (7, 2)
+        fv, dp, push = sims[0]._perturbations()
+        one = lambda g: jax.vmap(lambda f, d, p: sims[0]._rollout(g, f, d, early_exit=True, push=p))(fv, dp, push)
+        ref = jax.jit(jax.vmap(one))(batch)
+    assert out.fall_time.shape == (6, 6) and sims[0].n_steps // 4 % (28 // 4)     # rest steps ran
     np.testing.assert_array_equal(np.asarray(out.fall_time), np.asarray(ref.fall_time))
     for f in ("x_final", "barrier_mean", "mean_speed", "effort"):
         np.testing.assert_allclose(np.asarray(getattr(out, f)), np.asarray(getattr(ref, f)), rtol=1e-12, err_msg=f)
     np.testing.assert_allclose(c_new, c_ref, rtol=1e-12)
-    assert c_new[6] == WORST_COST and np.all(np.asarray(out.diverged[6])) and np.all(np.isfinite(c_new))
-    ft = np.sort(np.asarray(out.fall_time).ravel())[::-1]
-    chunk_s = 40 * sims[1].statics.dt
+    assert c_new[5] == WORST_COST and np.all(np.asarray(out.diverged[5])) and np.all(np.isfinite(c_new))
+    ft = np.sort(np.asarray(out.fall_time[:5]).ravel())[::-1]
+    chunk_s = 28 * sims[1].statics.dt
     assert ft[0] - ft[4] > 2 * chunk_s and ft[4] > ft[-1] + chunk_s, ft      # the tile branch ran
 
 

@@ -825,6 +825,7 @@ def test_selection_keeps_the_start_genome_when_the_search_found_nothing_better()
     # preset "default", searched before the default run's early exit was compacted (2026-12-24)
     ("default_landing", "cpu_default_landing_s0", ()),
     ("default_hc_landing", "cpu_default_hc_landing_s0", ()),
+    ("default_whole_batch", "cpu_reflex_staged_fast", ()),
 ])
 def test_committed_configs_still_build_the_step_their_results_were_trained_with(config_file, result_dir, skip):
     """A config file in experiments/configs, loaded today, gives the numerical step (sub-steps,
