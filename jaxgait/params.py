@@ -810,7 +810,8 @@ class SimParams:
     #: the batch it is stepped in change: in float64 the costs agree to 1e-12
     #: (tests/test_simulation.py), in float32 the round-off moves (74 % of the default search's
     #: costs bit for bit). Costs one more compilation of the chunk (batch B); a batch of at most
-    #: B rollouts is stepped whole.
+    #: B rollouts is stepped whole. On a GPU backend ``compact_tiles`` counts as 1 (one tile at
+    #: most: there tiles of a small batch cost as much as the whole one, and run in turn).
     #: The cost path only (``Simulator.cost``, ``cost_fn(early_exit=True)``). Meant for one
     #: device: with the population sharded over several (jaxgait.sharding) the sort and the
     #: gathers span the devices, which is correct but moves the states between them.

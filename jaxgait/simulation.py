@@ -900,7 +900,10 @@ def rollout_compacted(st: Statics, mx, data0, genomes, tables: Tables, q0_legs, 
     n_body = n_steps // n
     chunk = max(1, min(int(sp.chunk) // n, n_body))
     n_chunks, rest = divmod(n_body, chunk)
-    state = _compacted(steps(chunk, sp.unroll_body), state, args, n_chunks, int(sp.compact_tile), int(sp.compact_tiles))
+    # On a GPU a step's time hardly depends on the batch below thousands, and tiles run one after
+    # another: there at most one tile (docs/benchmarks.md, "Compaction"), as _unroll is per backend.
+    max_tiles = 1 if jax.default_backend() == "gpu" else int(sp.compact_tiles)
+    state = _compacted(steps(chunk, sp.unroll_body), state, args, n_chunks, int(sp.compact_tile), max_tiles)
     if rest:
         state = steps(rest)(args, state)
     return jax.vmap(lambda s: _summarize(st, s, None, tables))(state)
