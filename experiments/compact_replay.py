@@ -84,7 +84,7 @@ def replay(out: Path, tile: int, tiles: int, json_out: Path | None, work_share: 
             t0 = time.perf_counter()
             fns[b] = jax.jit(sim.cost_fn(early_exit=True)).lower(jnp.asarray(gens[0], jnp.float32)).compile()
             compile_s[b] = time.perf_counter() - t0
-        ev = jax.jit(lambda s: sim.evaluate(s).fall_time)
+        ev = jax.jit(lambda s: sim.evaluate(s).fall_time) if work_share else None
         secs = {0: 0.0, tile: 0.0}
         equal, work = 0, []
         for i, g in enumerate(gens):

@@ -866,10 +866,10 @@ class SimParams:
         r = self.remat_chunk
         if isinstance(r, bool) or not isinstance(r, int) or r < 0:
             raise ValueError(f"sim.remat_chunk must be an integer >= 0, got {r!r}")
-        for name in ("compact_tile", "compact_tiles"):
+        for name, least in (("compact_tile", 0), ("compact_tiles", 1)):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if name == "compact_tile" else 1):
-                raise ValueError(f"sim.{name} must be an integer >= {0 if name == 'compact_tile' else 1}, got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, int) or v < least:
+                raise ValueError(f"sim.{name} must be an integer >= {least}, got {v!r}")
         if n == 1:
             return
         if self.integrator != "implicit":

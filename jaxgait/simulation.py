@@ -850,11 +850,17 @@ def _horizon_fraction(out: Summary, t_final: float):
     return jnp.max(out.fall_time) / t_final
 
 
+def _split(n_steps: int, chunk: int) -> tuple[int, int, int]:
+    """(chunk, n_chunks, rest): ``n_steps`` as whole chunks of ``chunk`` steps (clipped to
+    1..n_steps) and the steps left over."""
+    chunk = max(1, min(int(chunk), n_steps))
+    return (chunk,) + divmod(n_steps, chunk)
+
+
 def _chunked(one, state: SimState, n_steps: int, chunk: int, unroll: int = 1) -> SimState:
     """``n_steps`` steps as a while-loop over chunks that ends when the individual is frozen
     (each chunk a scan of ``unroll`` steps per iteration)."""
-    chunk = max(1, min(int(chunk), n_steps))
-    n_chunks, rest = divmod(n_steps, chunk)
+    chunk, n_chunks, rest = _split(n_steps, chunk)
 
     def cond(c):
         i, s = c
@@ -897,9 +903,7 @@ def rollout_compacted(st: Statics, mx, data0, genomes, tables: Tables, q0_legs, 
             return jax.lax.scan(body, s, None, length=length, unroll=unroll)[0]
         return jax.vmap(run)
 
-    n_body = n_steps // n
-    chunk = max(1, min(int(sp.chunk) // n, n_body))
-    n_chunks, rest = divmod(n_body, chunk)
+    chunk, n_chunks, rest = _split(n_steps // n, int(sp.chunk) // n)
     # On a GPU a step's time hardly depends on the batch below thousands, and tiles run one after
     # another: there at most one tile (docs/benchmarks.md, "Compaction"), as _unroll is per backend.
     max_tiles = 1 if jax.default_backend() == "gpu" else int(sp.compact_tiles)
@@ -950,8 +954,7 @@ def _checkpointed(one, state: SimState, n_steps: int, chunk: int) -> SimState:
     value up to float round-off; reverse mode keeps each segment's first state and recomputes
     the segment's steps when it differentiates through it. The steps that do not fill a
     segment run last, plain."""
-    chunk = max(1, min(int(chunk), n_steps))
-    n_chunks, rest = divmod(n_steps, chunk)
+    chunk, n_chunks, rest = _split(n_steps, chunk)
 
     @jax.checkpoint
     def segment(s):
