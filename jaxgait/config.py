@@ -17,7 +17,7 @@ of a config file (and in the same layout in result.json and the checkpoint, :met
   ``[controller.options.PART]``, ``[controller.values]``, ``[controller.bounds]``);
 * ``[cost]`` (:class:`jaxgait.params.CostParams`), ``[contact]`` (:class:`jaxgait.params.ContactParams`),
   ``[muscle]`` (scalar overrides of the muscle set);
-* ``[selection]`` (:class:`SelectionConfig`: ``seconds``, ``candidates``), ``[refine]``
+* ``[selection]`` (:class:`SelectionConfig`: ``seconds``, ``candidates``, ``replicas``), ``[refine]``
   (:class:`RefineConfig`: ``steps``, ``lr``, ``clip``), ``[run]`` (:class:`RunConfig`: ``out``,
   ``progress``, ``devices``, ``data``);
 * at top level: ``preset``, ``muscles`` (the set), ``feedforward``, ``stages`` (``[[stages]]``), ``stage``.
@@ -108,6 +108,16 @@ DEFAULT_SIM = {"substeps": 4, "bookkeeping": "body", "solver": "gauss", "decimat
                "compact_tile": 4, "compact_tiles": 4}
 #: A preset's ``sim`` table that keeps SimParams' own defaults: MJX at every step of dt, LU.
 PLAIN_SIM: dict = {}
+#: What the default run sets in ``[search]`` beyond SearchConfig's own defaults: a first stage
+#: that has found no 5 s walker in its 40 generations goes on, up to 80, until one generation's
+#: best walks the horizon (SearchConfig.generations_max, walk_cost). In the draws of
+#: docs/results.md §0.46 seed 1 on the 2-core EPYC had none at generation 40 and found its first
+#: in generation 63, seeds 3 and 4 on the device host's Xeon in 46 and 54; the other draws had
+#: theirs by generation 40, so their first stages are unchanged by it. The later stages go on up
+#: to 40 (DEFAULT_STAGES).
+DEFAULT_SEARCH = {"generations_max": 80}
+#: A preset's ``search`` table that keeps SearchConfig's own defaults (no extension).
+PLAIN_SEARCH: dict = {}
 
 
 class ConfigError(ValueError):
@@ -126,8 +136,17 @@ REFLEX_COST = {"lam_speed": 100.0, "v_min": 1.0, "lam_effort": 1.0, "lam_grf": 1
 #: gains, 20 generations over 10 s and 12 over 20 s, each from the result before it and chosen
 #: by a 30 s rollout (jaxgait.selection). Every search here walks about its horizon and falls
 #: soon after it (docs/results.md §0.26, §0.28); the stages move the horizon out to 20 s.
-DEFAULT_STAGES = ({"sim": {"t_final": 10.0}, "search": {"generations": 20}, "selection": {"seconds": 30.0}},
-                  {"sim": {"t_final": 20.0}, "search": {"generations": 12}, "selection": {"seconds": 30.0}})
+#: Since 2026-12-25 the 20 s stage's cost is the worst of 2 round-off replicas
+#: (SimParams.robust_replicas, its selection's too), and each later stage goes on, up to 40
+#: generations, while no genome has walked its horizon (SearchConfig.generations_max, walk_cost):
+#: in draws of seeds 0 and 2 on the 2-core EPYC, whose first two stages are those of the default
+#: before (docs/results.md §0.45), the robust 20 s stage ended on genomes that walk 30 s alone in
+#: 8 of 8 round-off replicas each, where the single-rollout stage's walked in 7 of 8 and fell
+#: alone at 21.9 s (4 of 8); seed 1 falls either way (docs/results.md §0.46).
+DEFAULT_STAGES = ({"sim": {"t_final": 10.0}, "search": {"generations": 20, "generations_max": 40},
+                   "selection": {"seconds": 30.0}},
+                  {"sim": {"t_final": 20.0, "robust_replicas": 2},
+                   "search": {"generations": 12, "generations_max": 40}, "selection": {"seconds": 30.0}})
 
 
 @dataclass(frozen=True)
@@ -140,6 +159,19 @@ class SearchConfig(GAOperators):
     population: int = 32
     generations: int = 40
     seed: int = 0
+    #: A search that has not found a walker yet goes on [not in paper]: with ``generations_max``
+    #: G_max > ``generations`` G, after G generations it takes one more while its best-ever cost
+    #: is still ≥ ``walk_cost`` C_w, until one is below C_w or G_max are done (0: off, G
+    #: generations). The decision is the history's (the best-ever cost), so a resumed search
+    #: makes the same one. With the default run's cost (REFLEX_COST) a rollout that falls before
+    #: t_f costs λ_fall (1 − t_fall/t_f) plus the barrier over the fallen rest of the horizon
+    #: (≥ ~1e3 even for a fall in its last 1 %), a body that stands the horizon
+    #: λ1 (v_data t_f)² + λ_v v_min² ≥ 151 (t_f ≥ 5 s), and one that walks it at ≥ 1 m/s
+    #: (1.43 − v)² t_f² + ... ≤ 74 up to t_f = 20 s: C_w = 100 stops at the first generation
+    #: whose best walked the horizon at about 1 m/s or faster (docs/results.md §0.46). The default
+    #: run's first and third stages use it (config.DEFAULT_SEARCH, DEFAULT_STAGES).
+    generations_max: int = 0
+    walk_cost: float = 100.0
     #: Bounds of the genome (None: the controller's declared gene bounds; build_config resolves
     #: them to tuples of ``genome_dim`` floats).
     lo: tuple | None = None
@@ -166,6 +198,12 @@ class SearchConfig(GAOperators):
             raise ValueError(f"search.optimizer must be one of {', '.join(OPTIMIZERS)}, got {self.optimizer!r}")
         if self.generations < 1:
             raise ValueError(f"search.generations must be >= 1, got {self.generations}")
+        g = self.generations_max
+        if isinstance(g, bool) or not isinstance(g, int) or (g and g < self.generations):
+            raise ValueError(f"search.generations_max must be 0 (off) or an integer >= search.generations "
+                             f"({self.generations}), got {g!r}")
+        if not (math.isfinite(self.walk_cost) and self.walk_cost > 0):
+            raise ValueError(f"search.walk_cost must be > 0, got {self.walk_cost}")
         if self.seed < 0:
             raise ValueError(f"search.seed must be >= 0, got {self.seed}")
         if not self.cma_sigma > 0:
@@ -174,6 +212,14 @@ class SearchConfig(GAOperators):
             raise ValueError(f"search.cma_sigma_genes is a setting of optimizer cmaes, not {self.optimizer!r}")
         GAOperators.check(self, self.population, "search")
         return self
+
+    def goes_on(self, done: int, best_ever: float | None) -> bool:
+        """Whether the search takes another generation after ``done``, its best-ever cost so far
+        ``best_ever`` (None before the first): below ``generations``, or, with
+        ``generations_max``, below it while no cost under ``walk_cost`` has been found."""
+        if done < self.generations:
+            return True
+        return done < self.generations_max and not (best_ever is not None and best_ever < self.walk_cost)
 
     def params(self, dim: int):
         """The static parameters of ``optimizer`` (:mod:`jaxgait.optimizers`) for a genome of
@@ -191,10 +237,17 @@ class SearchConfig(GAOperators):
 class SelectionConfig:
     """Selection of the result (``[selection]``, :mod:`jaxgait.selection`): the ``candidates``
     best of the archive of each generation's best individual, re-simulated over ``seconds``
-    (0: off, the search's best-ever individual is the result)."""
+    (0: off, the search's best-ever individual is the result). ``replicas`` = R > 1: each
+    candidate's selection cost is also taken over R − 1 round-off replicas, as
+    ``sim.robust_replicas`` does for the search's cost (the copies s ⊙ (1 + ε z_r), reduced with
+    the stage's ``sim.robust_replica_jitter`` and ``sim.robust_reduce``), so that the result is
+    the candidate that walks whichever way float32's last bits fall, not the one that walked in
+    the selection's batch (docs/results.md §0.46). 1 (the default): the stage's own
+    ``sim.robust_replicas``."""
 
     seconds: float = 0.0
     candidates: int = 16
+    replicas: int = 1
 
     def check(self, sim: SimParams) -> "SelectionConfig":
         """Self, or a ValueError (one line); a horizon ``sim`` can run over ``seconds``."""
@@ -207,6 +260,9 @@ class SelectionConfig:
                 raise ValueError(f"selection.seconds: {e}") from None
         if not 1 <= self.candidates <= 4096:
             raise ValueError(f"selection.candidates must be in 1..4096, got {self.candidates}")
+        r = self.replicas
+        if isinstance(r, bool) or not isinstance(r, int) or not 1 <= r <= 64:
+            raise ValueError(f"selection.replicas must be an integer in 1..64, got {r!r}")
         return self
 
 
@@ -255,7 +311,7 @@ class TrainConfig:
     #: A label (the preset the run started from). The field defaults are the default run (what
     #: ``python -m jaxgait.train`` does with no flags): the preset ``default`` adds nothing.
     preset: str = "default"
-    search: SearchConfig = field(default_factory=SearchConfig)
+    search: SearchConfig = field(default_factory=lambda: SearchConfig(**DEFAULT_SEARCH))
     #: The rollout (``[sim]``, t_final, dt and robust_samples included). A saved config records
     #: every field, so that a saved run keeps them whatever the defaults become. The default
     #: run's step is DEFAULT_SIM (multi-rate stepping); a preset's ``sim`` table replaces it.
@@ -393,7 +449,8 @@ PAPER_CONTROLLER = {"parts": ["feedforward", "trunk"], "genes": ["s"], "bounds":
 
 #: What every preset of the paper's GA sets where it differs from the default run: the GA from a
 #: uniform population, the paper's cost (no SCONE-like terms).
-GA_BASE = {"optimizer": "ga", "init_default": False, "cma_sigma": 0.1, "cost": {}, "stages": []}
+GA_BASE = {"search": PLAIN_SEARCH, "optimizer": "ga", "init_default": False, "cma_sigma": 0.1,
+           "cost": {}, "stages": []}
 #: What the GPU presets set in ``[sim]``: the 9 × 9 solve by unrolled Gauss–Jordan elimination
 #: (SimParams.solver = "gauss"), 1.46 × the LU step on an H100 at batch 4096 (docs/benchmarks.md,
 #: "Multi-rate stepping"); the same solution to float round-off. The CPU presets keep LU: the
@@ -442,7 +499,7 @@ PRESETS["walk-track"] = {
 #: stage alone with the plain step (the default run before 2026-12-22, e.g.
 #: experiments/results/cpu_reflex_default).
 PRESETS["reflex"] = {}
-PRESETS["reflex-5s"] = {"stages": [], "sim": PLAIN_SIM}
+PRESETS["reflex-5s"] = {"stages": [], "sim": PLAIN_SIM, "search": PLAIN_SEARCH}
 #: The robust search's cost: REFLEX_COST with a minimum speed inside the walking target
 #: (1.2-1.65 m/s), a GRF weight that makes a heel-strike spike cost as much as the barrier, and the
 #: barrier's exponent clipped at 4 (e⁴ ≈ 55 per unit of time spent fallen instead of ~3e4) so a
@@ -494,9 +551,10 @@ _GA_KEYS = {k: v for k, v in FLAT.items() if v[0] in ("search", "selection")}
 #: cost takes (robust samples, round-off replicas) and its objective (any field of the ``cost``
 #: table: a curriculum in the cost, e.g. a heavier GRF term once the body walks, docs/results.md
 #: §0.41), not the body or the controller.
-STAGE_FIELDS = ("search.population", "search.generations", "search.seed", "search.cma_sigma",
+STAGE_FIELDS = ("search.population", "search.generations", "search.generations_max",
+                "search.walk_cost", "search.seed", "search.cma_sigma",
                 "sim.t_final", "sim.robust_samples", "sim.robust_replicas", "selection.seconds",
-                "selection.candidates")
+                "selection.candidates", "selection.replicas")
 #: Tables every field of which a stage may change.
 STAGE_TABLES = ("cost",)
 
@@ -512,7 +570,8 @@ _FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
 
 def _default_tables() -> dict:
     """The default run's tables as a config file states them (the TrainConfig defaults)."""
-    return {"sim": dict(DEFAULT_SIM), "controller": dict(REFLEX_CONTROLLER), "cost": dict(REFLEX_COST)}
+    return {"sim": dict(DEFAULT_SIM), "search": dict(DEFAULT_SEARCH), "controller": dict(REFLEX_CONTROLLER),
+            "cost": dict(REFLEX_COST)}
 
 
 def nest(d: dict, source: str = "config", spelled: dict | None = None) -> dict:

@@ -60,14 +60,14 @@ OUTPUTS = (CHECKPOINT, RESULT, "metrics.json", "cost_history.csv", "fig3_cost.pn
 #: Config keys (flat layout, config.FLAT) a --resume may change (they do not affect the GA
 #: trajectory already computed).
 RESUME_MUTABLE = ("generations", "refine_steps", "progress", "devices", "out", "select_seconds",
-                  "select_candidates")
+                  "select_candidates", "select_replicas")
 HISTORY_KEYS = ("best", "mean", "best_ever")
 
 #: Command-line flag -> config key (the flat layout: config.FLAT gives its table).
 _FLAG_FIELDS = {"optimizer": "optimizer", "muscles": "muscles", "feedforward": "feedforward", "population": "population", "generations": "generations", "seed": "seed",
                 "t_final": "t_final", "data": "data", "out": "out",
                 "refine_steps": "refine_steps", "devices": "devices",
-                "select_seconds": "select_seconds"}
+                "select_seconds": "select_seconds", "select_replicas": "select_replicas"}
 
 
 # --------------------------------------------------------------------------------------------
@@ -98,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="choose the result among the best of each generation by the cost of an "
                         "S-second rollout (0: off; default: the preset's; in a staged search, of "
                         "every stage whose table does not set it)")
+    p.add_argument("--select-replicas", dest="select_replicas", type=int, default=None, metavar="R",
+                   help="the selection's cost over R round-off replicas of each candidate "
+                        "(1: the stage's sim.robust_replicas; default: the preset's)")
     p.add_argument("--refine-steps", dest="refine_steps", type=int, default=None)
     p.add_argument("--devices", type=int, default=None, help="devices to use (default: all)")
     p.add_argument("--init-from", dest="init_from", metavar="DIR", default=None,
@@ -393,7 +396,8 @@ def timing_line(per_generation: float, compile_s: float, start: int, total: int,
 
 def run_ga(sim, cfg: TrainConfig, params, state, hist: dict, out: Path, n_devices: int, *,
            writer: bool = True):
-    """Generations until cfg.search.generations, a checkpoint after each (by the writer process);
+    """Generations while ``cfg.search.goes_on`` (cfg.search.generations, and up to
+    generations_max while no walker is found), a checkpoint after each (by the writer process);
     returns (state, hist, timing)."""
     from .sharding import shard_evaluate
 
@@ -403,13 +407,19 @@ def run_ga(sim, cfg: TrainConfig, params, state, hist: dict, out: Path, n_device
     # with each generation's longest rollout / t_f
     evaluate_fn = shard_evaluate(sim.cost_fn(early_exit=True, with_horizon=True), n_devices)
     timing = {"seconds": [], "compile_s": None, "horizon_fractions": []}
-    if int(state.generation) >= cfg.search.generations:
+    more = lambda: cfg.search.goes_on(int(state.generation),      # noqa: E731
+                                      hist["best_ever"][-1] if hist["best_ever"] else None)
+    if not more():
         return state, hist, timing
     step, timing["compile_s"] = compiled_generation(state, evaluate_fn, params, cfg.search.optimizer)
     start = int(state.generation)
     bar = _progress(cfg, start)
     try:
-        while int(state.generation) < cfg.search.generations:
+        while more():
+            if int(state.generation) == cfg.search.generations:
+                bar.write(f"{PROG}: no cost below search.walk_cost = {cfg.search.walk_cost:g} in "
+                          f"{cfg.search.generations} generations: going on, up to "
+                          f"search.generations_max = {cfg.search.generations_max}", file=sys.stderr)
             t0 = time.perf_counter()
             state, frac = step(state)
             row = opt.history_row(state)          # host sync: the generation is done
@@ -524,10 +534,13 @@ def maybe_select(cfg: TrainConfig, gait, archive: dict, best_s, best_cost: float
                                    start=None if x0 is None else np.asarray(x0, np.float32))
     if len(f) == 0:
         return np.asarray(best_s), float(best_cost), None
-    sim_v = build_simulator(cfg, gait, t_final=cfg.selection.seconds)
+    R = cfg.selection.replicas
+    sim_v = build_simulator(cfg, gait, t_final=cfg.selection.seconds,
+                            sim_overrides={"robust_replicas": R} if R > 1 else None)
     t0 = time.perf_counter()
     k, info = selection.choose(f, g, selection.validate(sim_v, X), cfg.selection.seconds)
     info["wall_s"] = time.perf_counter() - t0
+    info["replicas"] = int(sim_v.sim_params.robust_replicas)
     row = info["candidates"][k]
     what = ("the start genome (" if row["search_cost"] is None else
             f"generation {row['generation']}'s best (search cost {row['search_cost']:.6g}, ")

@@ -38,7 +38,7 @@ def _candidates(default):
     if isinstance(default, bool):
         return [not default]
     if isinstance(default, int):
-        return [default + 1, default + 2, 1]
+        return [default + 1, default + 2, 1, 100]     # 100: generations_max (0 or >= generations)
     if isinstance(default, float):
         return [default * 1.001, 0.5] if default else [0.5]
     if isinstance(default, str):

@@ -692,8 +692,8 @@ def test_stage_config_lays_each_stage_over_the_one_before():
         assert (cfg.search.seed, cfg.search.population) == (7, 16)
     assert (second.stage, len(second.stages), third.stage, third.stages) == (1, 1, 2, ())
     a, b = _paths(first.to_dict()), _paths(third.to_dict())
-    assert {k for k in a if b[k] != a[k]} == {"sim.t_final", "search.generations", "selection.seconds",
-                                              "stage", "stages"}
+    assert {k for k in a if b[k] != a[k]} == {"sim.t_final", "sim.robust_replicas", "search.generations",
+                                              "search.generations_max", "selection.seconds", "stage", "stages"}
     with pytest.raises(jconfig.ConfigError, match="no stage follows"):
         jconfig.stage_config(third)
 
@@ -826,19 +826,32 @@ def test_selection_keeps_the_start_genome_when_the_search_found_nothing_better()
     ("default_landing", "cpu_default_landing_s0", ()),
     ("default_hc_landing", "cpu_default_hc_landing_s0", ()),
     ("default_whole_batch", "cpu_reflex_staged_fast", ()),
+    # preset "default" before its stages went on and its 20 s stage took 2 replicas (2026-12-25)
+    ("default_compact", "cpu_reflex_staged_compact", ()),
 ])
 def test_committed_configs_still_build_the_step_their_results_were_trained_with(config_file, result_dir, skip):
-    """A config file in experiments/configs, loaded today, gives the numerical step (sub-steps,
-    bookkeeping, solver, loops, decimation, dt, compaction) that the committed result it made recorded, so
-    the documented command re-runs that search whatever the default run's step has become."""
+    """A config file in experiments/configs, loaded today, gives, stage by stage, the numerical
+    step (sub-steps, bookkeeping, solver, loops, decimation, dt, compaction), the round-off
+    replicas of the cost and the search's extension (generations_max, walk_cost) that the
+    committed result it made recorded (OUT/stage1, OUT/stage2, ..., OUT), so the documented
+    command re-runs that search whatever the default run has become."""
     root = Path(__file__).resolve().parent.parent / "experiments"
-    cfg = jconfig.build_config(file_values=jconfig.load_config_file(root / "configs" / f"{config_file}.toml"))
-    saved = json.loads((root / "results" / result_dir / "result.json").read_text())["config"]
-    trained = jconfig.TrainConfig.from_dict(saved).sim_params()
-    now = cfg.sim_params()
-    for k in ("substeps", "bookkeeping", "solver", "unroll", "unroll_body", "decimation", "dt", "compact_tile"):
-        if k not in skip:
-            assert getattr(now, k) == getattr(trained, k), k
+    cfgs = [jconfig.build_config(file_values=jconfig.load_config_file(root / "configs" / f"{config_file}.toml"))]
+    while cfgs[-1].stages:
+        cfgs.append(jconfig.stage_config(cfgs[-1]))
+    out = root / "results" / result_dir
+    dirs = [out / f"stage{i + 1}" for i in range(len(cfgs) - 1)] + [out]
+    if not all((d / "result.json").exists() for d in dirs):     # a one-stage run of a staged config
+        cfgs, dirs = cfgs[-1:], [out]
+    for cfg, d in zip(cfgs, dirs):
+        saved_cfg = jconfig.TrainConfig.from_dict(json.loads((d / "result.json").read_text())["config"])
+        trained, now = saved_cfg.sim_params(), cfg.sim_params()
+        for k in ("substeps", "bookkeeping", "solver", "unroll", "unroll_body", "decimation", "dt",
+                  "compact_tile", "robust_replicas"):
+            if k not in skip:
+                assert getattr(now, k) == getattr(trained, k), (d.name, k)
+        for k in ("generations_max", "walk_cost"):
+            assert getattr(cfg.search, k) == getattr(saved_cfg.search, k), (d.name, k)
 
 
 def test_cma_sigma_genes_scale_the_first_generation_spread_of_the_named_genes(capsys, tmp_path):
@@ -881,3 +894,67 @@ def test_cma_sigma_genes_scale_the_first_generation_spread_of_the_named_genes(ca
         conf.write_text(text)
         line = run_bad(capsys, tmp_path, ["--config", str(conf), "--out", str(tmp_path / "run")])
         assert "cma_sigma_genes" in line and needle in line
+
+
+def _extended_run(tmp_path, name: str, walk_cost: float) -> list[float]:
+    """The best-ever costs of a TINY run with ``generations_max = 5`` and ``walk_cost``."""
+    cfg = tmp_path / f"{name}.toml"
+    cfg.write_text(f"[search]\ngenerations_max = 5\nwalk_cost = {walk_cost!r}\n")
+    out = tmp_path / name
+    assert jtrain.main(TINY + ["--config", str(cfg), "--out", str(out)]) == 0
+    res = jio.read_json(out / "result.json")
+    assert res["generations_done"] == len(res["cost_history"]["best_ever"])
+    return res["cost_history"]["best_ever"]
+
+
+def test_a_search_without_a_walker_goes_on_until_one_generation_is_below_walk_cost(tmp_path, capsys):
+    """``search.generations_max``: after ``generations`` (2) the search takes one more generation
+    while its best-ever cost is ≥ ``walk_cost``, up to generations_max (5). A walk_cost no cost
+    reaches runs all 5, the same search as far as the 2-generation one goes; one that the
+    second generation's best-ever already meets stops at 2; one between two best-ever costs of
+    the 5-generation run stops at the first generation whose best-ever is below it."""
+    full = _extended_run(tmp_path, "never", 1e-9)
+    assert len(full) == 5 and "going on, up to search.generations_max = 5" in capsys.readouterr().err
+    assert _extended_run(tmp_path, "met", 1e9) == full[:2]
+    later = [g for g in range(2, 5) if full[g] < full[g - 1]]      # an improvement after generation 2
+    assert later, full
+    g = later[0]
+    assert _extended_run(tmp_path, "between", (full[g] + full[g - 1]) / 2) == full[:g + 1]
+
+
+@pytest.mark.parametrize("table, message", [
+    ("[search]\ngenerations_max = 1\n", "search.generations_max must be 0 (off) or an integer >= "),
+    ("[search]\nwalk_cost = 0.0\n", "search.walk_cost must be > 0"),
+    ("[selection]\nreplicas = 0\n", "selection.replicas must be an integer in 1..64"),
+])
+def test_bad_extension_or_selection_replicas_exit_2_with_one_line(tmp_path, capsys, table, message):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(table)
+    assert jtrain.main(TINY + ["--config", str(cfg), "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert not (tmp_path / "run").exists() or not any((tmp_path / "run").iterdir())
+
+
+def test_selection_replicas_rank_each_candidate_by_the_reduce_of_its_copies_alone():
+    """``selection.replicas`` = R: a candidate's selection cost is the stage's ``robust_reduce``
+    (max) of the costs of its R copies s ⊙ (1 + offsets_r) (row 0 the genome itself), each here
+    simulated alone; the record names R; the choice is the lowest."""
+    import jax.numpy as jnp
+    base = jconfig.build_config(preset="quick")
+    cfg = jconfig.build_config(preset="quick", overrides={
+        "t_final": 0.3, "init_default": True, "select_seconds": 0.5, "select_replicas": 3,
+        "sim": {"robust_replica_jitter": 0.05}})
+    archive = {"x": [[0.5] * 9, [1.5] * 9], "f": [1.0, 2.0], "generation": [1, 2]}
+    x, f, info = jtrain.maybe_select(cfg, None, archive, np.full(9, 0.5), 1.0, 1)
+    assert info["replicas"] == 3 and base.selection.replicas == 1
+    rows = info["candidates"]
+    sim1 = jeval.build_simulator(cfg, t_final=0.5)          # one rollout per genome
+    sim3 = jeval.build_simulator(cfg, t_final=0.5, sim_overrides={"robust_replicas": 3})
+    rel = 1.0 + sim3.replica_offsets()
+    X = [np.full(9, 0.5), np.full(9, 1.5), np.asarray(cfg.start_genome())]
+    for row, s in zip(rows, X):
+        alone = [float(sim1.cost(jnp.asarray((s * r)[None], jnp.float32))[0]) for r in rel]
+        assert len(set(alone)) == 3                          # the copies are different rollouts
+        assert row["cost"] == pytest.approx(max(alone), rel=1e-3)
+    assert info["chosen"] == int(np.argmin([r["cost"] for r in rows]))
