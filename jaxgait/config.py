@@ -111,8 +111,9 @@ PLAIN_SIM: dict = {}
 #: What the default run sets in ``[search]`` beyond SearchConfig's own defaults: a first stage
 #: that has found no 5 s walker in its 40 generations goes on, up to 80, until one generation's
 #: best walks the horizon (SearchConfig.generations_max, walk_cost). In the draws of
-#: docs/results.md §0.46 seed 1 on the 2-core EPYC had none at generation 40 and found its first
-#: in generation 63, seeds 3 and 4 on the device host's Xeon in 46 and 54; the other draws had
+#: docs/results.md §0.46 seeds 1 and 4 on the 2-core EPYC had none at generation 40 and found
+#: their first in generations 63 and 52, seeds 3 and 4 on the device host's Xeon in 46 and 54
+#: (where the default before ends on a faller in all 8 replicas); the other draws had
 #: theirs by generation 40, so their first stages are unchanged by it. The later stages go on up
 #: to 40 (DEFAULT_STAGES).
 DEFAULT_SEARCH = {"generations_max": 80}
@@ -139,10 +140,10 @@ REFLEX_COST = {"lam_speed": 100.0, "v_min": 1.0, "lam_effort": 1.0, "lam_grf": 1
 #: Since 2026-12-25 the 20 s stage's cost is the worst of 2 round-off replicas
 #: (SimParams.robust_replicas, its selection's too), and each later stage goes on, up to 40
 #: generations, while no genome has walked its horizon (SearchConfig.generations_max, walk_cost):
-#: in draws of seeds 0 and 2 on the 2-core EPYC, whose first two stages are those of the default
-#: before (docs/results.md §0.45), the robust 20 s stage ended on genomes that walk 30 s alone in
-#: 8 of 8 round-off replicas each, where the single-rollout stage's walked in 7 of 8 and fell
-#: alone at 21.9 s (4 of 8); seed 1 falls either way (docs/results.md §0.46).
+#: of six draws on the 2-core EPYC the results walk 30 s in 33 of 48 round-off replicas against
+#: the 20 of 48 of the default before (more in four seeds, fewer in none), alone in 2 of 6 either
+#: way; in four of them the first two stages are the same as before, so the robust 20 s stage
+#: alone made the difference (docs/results.md §0.46).
 DEFAULT_STAGES = ({"sim": {"t_final": 10.0}, "search": {"generations": 20, "generations_max": 40},
                    "selection": {"seconds": 30.0}},
                   {"sim": {"t_final": 20.0, "robust_replicas": 2},

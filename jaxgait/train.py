@@ -407,8 +407,9 @@ def run_ga(sim, cfg: TrainConfig, params, state, hist: dict, out: Path, n_device
     # with each generation's longest rollout / t_f
     evaluate_fn = shard_evaluate(sim.cost_fn(early_exit=True, with_horizon=True), n_devices)
     timing = {"seconds": [], "compile_s": None, "horizon_fractions": []}
-    more = lambda: cfg.search.goes_on(int(state.generation),      # noqa: E731
-                                      hist["best_ever"][-1] if hist["best_ever"] else None)
+    def more() -> bool:
+        return cfg.search.goes_on(int(state.generation), hist["best_ever"][-1] if hist["best_ever"] else None)
+
     if not more():
         return state, hist, timing
     step, timing["compile_s"] = compiled_generation(state, evaluate_fn, params, cfg.search.optimizer)
@@ -416,10 +417,12 @@ def run_ga(sim, cfg: TrainConfig, params, state, hist: dict, out: Path, n_device
     bar = _progress(cfg, start)
     try:
         while more():
-            if int(state.generation) == cfg.search.generations:
+            if int(state.generation) >= cfg.search.generations and bar.total != cfg.search.generations_max:
                 bar.write(f"{PROG}: no cost below search.walk_cost = {cfg.search.walk_cost:g} in "
                           f"{cfg.search.generations} generations: going on, up to "
                           f"search.generations_max = {cfg.search.generations_max}", file=sys.stderr)
+                bar.total = cfg.search.generations_max
+                bar.refresh()
             t0 = time.perf_counter()
             state, frac = step(state)
             row = opt.history_row(state)          # host sync: the generation is done

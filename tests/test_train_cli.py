@@ -616,15 +616,16 @@ def test_evaluate_cli(tiny_run, capsys):
     assert printed["cost_nominal"] == pytest.approx(saved["cost_nominal"], rel=1e-3, abs=1e-5)
 
 
-def _killed_after_first_checkpoint(monkeypatch, argv) -> None:
-    """Run train with argv, killed (KeyboardInterrupt) right after its first checkpoint."""
+def _killed_after_first_checkpoint(monkeypatch, argv, after: int = 1) -> None:
+    """Run train with argv, killed (KeyboardInterrupt) right after its first (or ``after``-th)
+    checkpoint."""
     real_save = jtrain.save_ga_checkpoint
     calls = {"n": 0}
 
     def save_then_die(*a, **kw):
         real_save(*a, **kw)
         calls["n"] += 1
-        if calls["n"] == 1:
+        if calls["n"] == after:
             raise KeyboardInterrupt
 
     monkeypatch.setattr(jtrain, "save_ga_checkpoint", save_then_die)
@@ -896,30 +897,39 @@ def test_cma_sigma_genes_scale_the_first_generation_spread_of_the_named_genes(ca
         assert "cma_sigma_genes" in line and needle in line
 
 
-def _extended_run(tmp_path, name: str, walk_cost: float) -> list[float]:
-    """The best-ever costs of a TINY run with ``generations_max = 5`` and ``walk_cost``."""
+def _extended_run(tmp_path, name: str, walk_cost: float, monkeypatch=None) -> list[float]:
+    """The best-ever costs of a TINY run with ``generations_max = 5`` and ``walk_cost`` (with
+    ``monkeypatch``: killed after its second checkpoint, where the extension's first decision
+    comes next, then resumed)."""
     cfg = tmp_path / f"{name}.toml"
     cfg.write_text(f"[search]\ngenerations_max = 5\nwalk_cost = {walk_cost!r}\n")
     out = tmp_path / name
-    assert jtrain.main(TINY + ["--config", str(cfg), "--out", str(out)]) == 0
+    argv = TINY + ["--config", str(cfg), "--out", str(out)]
+    if monkeypatch is None:
+        assert jtrain.main(argv) == 0
+    else:
+        _killed_after_first_checkpoint(monkeypatch, argv, after=2)
+        assert jtrain.main(["--resume", "--out", str(out), "--no-progress"]) == 0
     res = jio.read_json(out / "result.json")
     assert res["generations_done"] == len(res["cost_history"]["best_ever"])
     return res["cost_history"]["best_ever"]
 
 
-def test_a_search_without_a_walker_goes_on_until_one_generation_is_below_walk_cost(tmp_path, capsys):
+def test_a_search_without_a_walker_goes_on_until_one_generation_is_below_walk_cost(tmp_path, capsys,
+                                                                                   monkeypatch):
     """``search.generations_max``: after ``generations`` (2) the search takes one more generation
     while its best-ever cost is ≥ ``walk_cost``, up to generations_max (5). A walk_cost no cost
     reaches runs all 5, the same search as far as the 2-generation one goes; one that the
     second generation's best-ever already meets stops at 2; one between two best-ever costs of
-    the 5-generation run stops at the first generation whose best-ever is below it."""
+    the 5-generation run stops at the first generation whose best-ever is below it, also when
+    killed at generation 2 and resumed (the decision reads the saved history)."""
     full = _extended_run(tmp_path, "never", 1e-9)
     assert len(full) == 5 and "going on, up to search.generations_max = 5" in capsys.readouterr().err
     assert _extended_run(tmp_path, "met", 1e9) == full[:2]
     later = [g for g in range(2, 5) if full[g] < full[g - 1]]      # an improvement after generation 2
     assert later, full
     g = later[0]
-    assert _extended_run(tmp_path, "between", (full[g] + full[g - 1]) / 2) == full[:g + 1]
+    assert _extended_run(tmp_path, "between", (full[g] + full[g - 1]) / 2, monkeypatch) == full[:g + 1]
 
 
 @pytest.mark.parametrize("table, message", [
