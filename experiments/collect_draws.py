@@ -17,20 +17,22 @@ EVAL_KEYS = ("fall_time_s", "mean_speed_mps", "stride_time_s", "grf_vertical_pea
              "joint_angle_corr", "emg_agreement", "reserve_rms_nm")
 
 
+def _bare(text: str, default=None):
+    """The batch-64 rate of the first gpu_bare_step.py JSON in ``text`` (``default`` if none)."""
+    m = re.search(r"\{.*\}", text)
+    return json.loads(m.group(0))["bare_mjx_step_steps_per_s"]["64"] if m else default
+
+
 def _log(dir_: Path) -> dict:
     """seed -> {"rc", "wall_s", "bare"} from DIR/log.txt (and one DIR/bare.txt for all)."""
-    bare_all = None
-    if (dir_ / "bare.txt").exists():
-        m = re.search(r"\{.*\}", (dir_ / "bare.txt").read_text())
-        bare_all = json.loads(m.group(0))["bare_mjx_step_steps_per_s"]["64"] if m else None
+    bare_all = _bare((dir_ / "bare.txt").read_text()) if (dir_ / "bare.txt").exists() else None
     rows = {}
     for line in (dir_ / "log.txt").read_text().splitlines() if (dir_ / "log.txt").exists() else []:
         m = re.match(r"seed (\d+) rc=(\d+) wall=(\d+)s", line)
         if not m:
             continue
-        b = re.search(r"\{.*\}", line)
-        bare = json.loads(b.group(0))["bare_mjx_step_steps_per_s"]["64"] if b else bare_all
-        rows[int(m.group(1))] = {"rc": int(m.group(2)), "wall_s": int(m.group(3)), "bare_64": bare}
+        rows[int(m.group(1))] = {"rc": int(m.group(2)), "wall_s": int(m.group(3)),
+                                 "bare_64": _bare(line, bare_all)}
     return rows
 
 
