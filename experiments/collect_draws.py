@@ -24,15 +24,18 @@ def _bare(text: str, default=None):
 
 
 def _log(dir_: Path) -> dict:
-    """seed -> {"rc", "wall_s", "bare"} from DIR/log.txt (and one DIR/bare.txt for all)."""
+    """seed -> {"rc", "wall_s", "calls", "bare"} from DIR/log.txt (and one DIR/bare.txt for all).
+    A draw cut off and resumed (xeon_draws.sh) has a line per call: its wall is their sum, its rc
+    the last call's."""
     bare_all = _bare((dir_ / "bare.txt").read_text()) if (dir_ / "bare.txt").exists() else None
     rows = {}
     for line in (dir_ / "log.txt").read_text().splitlines() if (dir_ / "log.txt").exists() else []:
         m = re.match(r"seed (\d+) rc=(\d+) wall=(\d+)s", line)
         if not m:
             continue
-        rows[int(m.group(1))] = {"rc": int(m.group(2)), "wall_s": int(m.group(3)),
-                                 "bare_64": _bare(line, bare_all)}
+        seed, before = int(m.group(1)), rows.get(int(m.group(1)), {"wall_s": 0, "calls": 0})
+        rows[seed] = {"rc": int(m.group(2)), "wall_s": before["wall_s"] + int(m.group(3)),
+                      "calls": before["calls"] + 1, "bare_64": _bare(line, bare_all)}
     return rows
 
 

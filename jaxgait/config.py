@@ -54,9 +54,12 @@ Example (TOML)::
 Presets (numbers easy to change; see docs/results.md):
 
 * ``default``: what runs with no flags: ``reflex``, the muscles alone (no torque motors), a
-  staged search (DEFAULT_STAGES) with multi-rate stepping (DEFAULT_SIM).
-* ``reflex-5s``: the default run of before 2026-12-22: its first stage alone, with the plain step.
-* ``reflex``: the [GH10] reflex controller, CMA-ES from the published gains (= ``default``).
+  staged search (DEFAULT_STAGES) with multi-rate stepping (DEFAULT_SIM), on SCONE's Hunt-Crossley
+  contact (DEFAULT_CONTACT) with the reflexes and the late-swing part (DEFAULT_CONTROLLER).
+* ``reflex-5s``: the default run of before 2026-12-22: its first stage alone, with the plain step,
+  the reflexes alone on [GH10]'s contact.
+* ``reflex``: the [GH10] reflex controller (+ ``landing``), CMA-ES from the published gains (=
+  ``default``).
 * ``reflex-gpu``: the robust search (5 initial conditions, the worst counts; initial-state genes),
   meant to start from a walker with ``--init-from`` (docs/results.md §0.1).
 * ``hybrid``: the paper's feed-forward diag(s) a_ff plus the reflexes (CPU).
@@ -125,8 +128,21 @@ class ConfigError(ValueError):
     """An invalid configuration; the message is one line."""
 
 
-#: The muscle-reflex controller of [GH10] (muscles alone), the default run's controller.
+#: The muscle-reflex controller of [GH10] (muscles alone): the default run's controller until
+#: 2026-12-25, and still that of the reflex presets (reflex-5s, hybrid's reflex part).
 REFLEX_CONTROLLER = {"parts": ["reflex"], "genes": "ALL"}
+#: The default run's controller since 2026-12-25: the reflexes plus the late-swing state
+#: ``landing`` (docs/controllers.md; its five genes start at 0, where the reflex controller is
+#: unchanged), the controller of the walkers that meet every target of issue 10 §4
+#: (docs/results.md §0.38-§0.39) and of the default's draws of §0.47.
+DEFAULT_CONTROLLER = {"parts": ["reflex", "landing"], "genes": "ALL"}
+#: The default run's ground contact since 2026-12-25: SCONE's Hunt-Crossley law
+#: (ContactParams.normal_law, docs/parameters.md) instead of [GH10]'s, under which the default's
+#: walkers landed with 6-8 BW spikes (docs/results.md §0.9, §0.47). Every other preset keeps
+#: ContactParams' own defaults ([GC06]'s law): PLAIN_CONTACT.
+DEFAULT_CONTACT = {"normal_law": "hunt_crossley"}
+#: A preset's ``contact`` table that keeps ContactParams' own defaults ([GH10]'s law).
+PLAIN_CONTACT: dict = {}
 #: The default run's cost: after SCONE's gait objective (MeasureGait10Grf.scone: gait measure
 #: with a minimum speed of 1 m/s, effort, vertical GRF above 1.4 BW) on top of the paper's terms.
 REFLEX_COST = {"lam_speed": 100.0, "v_min": 1.0, "lam_effort": 1.0, "lam_grf": 10.0,
@@ -144,10 +160,16 @@ REFLEX_COST = {"lam_speed": 100.0, "v_min": 1.0, "lam_effort": 1.0, "lam_grf": 1
 #: the 20 of 48 of the default before (more in four seeds, fewer in none), alone in 2 of 6 either
 #: way; in four of them the first two stages are the same as before, so the robust 20 s stage
 #: alone made the difference (docs/results.md §0.46).
+#: Since 2026-12-25 (§0.47, with DEFAULT_CONTACT and DEFAULT_CONTROLLER) the 20 s stage's vertical
+#: GRF penalty is 300 x the first stages' (lam_grf 3000, the weight of the GPU stage 3w, §0.32),
+#: and with it a walker's GRF term alone may pass the walk_cost of 100 (the 20 s walkers of §0.47's
+#: draws cost 9-190), so that stage goes on only while it has no genome below 900: a fall costs
+#: ≥ ~1e3 and a body that stands the 20 s ≥ 918 (SearchConfig.generations_max).
 DEFAULT_STAGES = ({"sim": {"t_final": 10.0}, "search": {"generations": 20, "generations_max": 40},
                    "selection": {"seconds": 30.0}},
                   {"sim": {"t_final": 20.0, "robust_replicas": 2},
-                   "search": {"generations": 12, "generations_max": 40}, "selection": {"seconds": 30.0}})
+                   "search": {"generations": 12, "generations_max": 40, "walk_cost": 900.0},
+                   "selection": {"seconds": 30.0}, "cost": {"lam_grf": 3000.0}})
 
 
 @dataclass(frozen=True)
@@ -317,11 +339,12 @@ class TrainConfig:
     #: every field, so that a saved run keeps them whatever the defaults become. The default
     #: run's step is DEFAULT_SIM (multi-rate stepping); a preset's ``sim`` table replaces it.
     sim: SimParams = field(default_factory=lambda: SimParams(**DEFAULT_SIM))
-    controller: ControllerSpec = field(default_factory=lambda: ControllerSpec.from_dict(REFLEX_CONTROLLER))
+    controller: ControllerSpec = field(default_factory=lambda: ControllerSpec.from_dict(DEFAULT_CONTROLLER))
     cost: CostParams = field(default_factory=lambda: CostParams(**REFLEX_COST))
-    #: Ground contact (``[contact]``; by default every constant at [GC06]'s value). Saved runs
-    #: without the table get params.LEGACY_CONTACT.
-    contact: ContactParams = field(default_factory=ContactParams)
+    #: Ground contact (``[contact]``; the default run's is DEFAULT_CONTACT, SCONE's Hunt-Crossley
+    #: law; a preset's ``contact`` table replaces it, PLAIN_CONTACT keeping every constant at
+    #: [GC06]'s value). Saved runs without the table get params.LEGACY_CONTACT.
+    contact: ContactParams = field(default_factory=lambda: ContactParams(**DEFAULT_CONTACT))
     #: The muscle set ("gh10" physiological, the default; "kimjo" = [KJ] Table 2 as printed).
     muscles: str = "gh10"
     #: Overrides of the set's :class:`jaxgait.params.MuscleParams` scalars (``[muscle]``, e.g.
@@ -451,7 +474,7 @@ PAPER_CONTROLLER = {"parts": ["feedforward", "trunk"], "genes": ["s"], "bounds":
 #: What every preset of the paper's GA sets where it differs from the default run: the GA from a
 #: uniform population, the paper's cost (no SCONE-like terms).
 GA_BASE = {"search": PLAIN_SEARCH, "optimizer": "ga", "init_default": False, "cma_sigma": 0.1,
-           "cost": {}, "stages": []}
+           "cost": {}, "stages": [], "contact": PLAIN_CONTACT}
 #: What the GPU presets set in ``[sim]``: the 9 × 9 solve by unrolled Gauss–Jordan elimination
 #: (SimParams.solver = "gauss"), 1.46 × the LU step on an H100 at batch 4096 (docs/benchmarks.md,
 #: "Multi-rate stepping"); the same solution to float round-off. The CPU presets keep LU: the
@@ -500,7 +523,8 @@ PRESETS["walk-track"] = {
 #: stage alone with the plain step (the default run before 2026-12-22, e.g.
 #: experiments/results/cpu_reflex_default).
 PRESETS["reflex"] = {}
-PRESETS["reflex-5s"] = {"stages": [], "sim": PLAIN_SIM, "search": PLAIN_SEARCH}
+PRESETS["reflex-5s"] = {"stages": [], "sim": PLAIN_SIM, "search": PLAIN_SEARCH, "contact": PLAIN_CONTACT,
+                        "controller": REFLEX_CONTROLLER}
 #: The robust search's cost: REFLEX_COST with a minimum speed inside the walking target
 #: (1.2-1.65 m/s), a GRF weight that makes a heel-strike spike cost as much as the barrier, and the
 #: barrier's exponent clipped at 4 (e⁴ ≈ 55 per unit of time spent fallen instead of ~3e4) so a
@@ -571,7 +595,8 @@ _FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
 
 def _default_tables() -> dict:
     """The default run's tables as a config file states them (the TrainConfig defaults)."""
-    return {"sim": dict(DEFAULT_SIM), "search": dict(DEFAULT_SEARCH), "controller": dict(REFLEX_CONTROLLER),
+    return {"sim": dict(DEFAULT_SIM), "search": dict(DEFAULT_SEARCH), "controller": dict(DEFAULT_CONTROLLER),
+            "contact": dict(DEFAULT_CONTACT),
             "cost": dict(REFLEX_COST)}
 
 

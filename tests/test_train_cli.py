@@ -295,12 +295,14 @@ def test_saved_config_does_not_depend_on_presets():
 
 
 def test_contact_constants_follow_the_run():
-    """New configs get [GC06]'s contact (k_y = m g / 0.01 m per point); a ``[contact]`` table
-    overrides it and survives the save; a run saved before the table existed loads with the
+    """New configs get [GC06]'s contact constants (k_y = m g / 0.01 m per point; the default run
+    with SCONE's Hunt–Crossley vertical law, every other preset with [GH10]'s); a ``[contact]``
+    table overrides it and survives the save; a run saved before the table existed loads with the
     stiffnesses it was trained with (twice [GC06]'s), so it re-simulates unchanged."""
     from jaxgait.params import LEGACY_CONTACT, ContactParams
     new = jconfig.build_config()
-    assert new.contact == ContactParams() and ContactParams().ky_per_bw == 100.0
+    assert new.contact == ContactParams(normal_law="hunt_crossley") and ContactParams().ky_per_bw == 100.0
+    assert jconfig.build_config(preset="quick").contact == ContactParams()
     soft = jconfig.build_config(overrides={"contact": {"ky_per_bw": 50.0}})
     back = jconfig.TrainConfig.from_dict(soft.to_dict())
     assert back == soft and back.contact.ky_per_bw == 50.0
@@ -335,6 +337,30 @@ def test_presets_valid_and_paper_numbers():
         assert spec.parts == ("feedforward", "trunk") and spec.genes == ("s",) and spec.clock == "free"
         assert q.search.lo == (0.5,) * 9 and q.search.hi == (8.0,) * 9
         assert all(lo <= s <= hi for lo, s, hi in zip(q.search.lo, jconfig.PAPER_S, q.search.hi))
+
+
+def test_the_default_run_lands_on_hunt_crossley_with_the_landing_part_and_the_other_presets_keep_gh10():
+    """The default run (and ``reflex``, its name) stands on SCONE's Hunt–Crossley contact with the
+    reflex controller plus the late-swing part, and its 20 s stage weighs the GRF 300 × (walk_cost
+    900 there); every other preset keeps [GH10]'s contact and its own controller; a run saved
+    with [GH10]'s contact, or from before the contact was recorded, re-simulates with it."""
+    for name in ("default", "reflex"):
+        cfg = jconfig.build_config(preset=name)
+        assert cfg.contact.normal_law == "hunt_crossley" and cfg.controller.parts == ("reflex", "landing")
+        stages = [cfg, jconfig.stage_config(cfg)]
+        stages.append(jconfig.stage_config(stages[-1]))
+        assert [c.cost.lam_grf for c in stages] == [10.0, 10.0, 3000.0]
+        assert [c.search.walk_cost for c in stages] == [100.0, 100.0, 900.0]
+        assert all(c.contact.normal_law == "hunt_crossley" for c in stages)
+    for name in ("quick", "paper", "walk", "walk-gpu", "walk-track", "reflex-5s", "reflex-gpu", "hybrid"):
+        cfg = jconfig.build_config(preset=name)
+        assert cfg.contact == jconfig.ContactParams(), name
+        assert "landing" not in cfg.controller.parts, name
+    assert jconfig.build_config(preset="reflex-5s").controller.parts == ("reflex",)
+    saved = jconfig.build_config(preset="reflex-5s").to_dict() | {"preset": "default"}
+    assert jconfig.TrainConfig.from_dict(saved).contact.normal_law == "gh10"
+    del saved["contact"]
+    assert jconfig.TrainConfig.from_dict(saved).contact == jconfig.ContactParams(**jconfig.LEGACY_CONTACT)
 
 
 def test_gpu_presets_solve_by_gauss_jordan_and_saved_runs_keep_their_solver():
@@ -694,7 +720,8 @@ def test_stage_config_lays_each_stage_over_the_one_before():
     assert (second.stage, len(second.stages), third.stage, third.stages) == (1, 1, 2, ())
     a, b = _paths(first.to_dict()), _paths(third.to_dict())
     assert {k for k in a if b[k] != a[k]} == {"sim.t_final", "sim.robust_replicas", "search.generations",
-                                              "search.generations_max", "selection.seconds", "stage", "stages"}
+                                              "search.generations_max", "search.walk_cost", "cost.lam_grf",
+                                              "selection.seconds", "stage", "stages"}
     with pytest.raises(jconfig.ConfigError, match="no stage follows"):
         jconfig.stage_config(third)
 
@@ -829,13 +856,16 @@ def test_selection_keeps_the_start_genome_when_the_search_found_nothing_better()
     ("default_whole_batch", "cpu_reflex_staged_fast", ()),
     # preset "default" before its stages went on and its 20 s stage took 2 replicas (2026-12-25)
     ("default_compact", "cpu_reflex_staged_compact", ()),
+    # preset "default" before its contact, controller and 20 s stage's GRF weight (2026-12-25)
+    ("default_gh10_staged_robust", "cpu_reflex_staged_robust", ()),
 ])
 def test_committed_configs_still_build_the_step_their_results_were_trained_with(config_file, result_dir, skip):
     """A config file in experiments/configs, loaded today, gives, stage by stage, the numerical
     step (sub-steps, bookkeeping, solver, loops, decimation, dt, compaction), the round-off
-    replicas of the cost and the search's extension (generations_max, walk_cost) that the
-    committed result it made recorded (OUT/stage1, OUT/stage2, ..., OUT), so the documented
-    command re-runs that search whatever the default run has become."""
+    replicas of the cost and the search's extension (generations_max, walk_cost), the ground
+    contact, the controller and the cost that the committed result it made recorded (OUT/stage1,
+    OUT/stage2, ..., OUT), so the documented command re-runs that search whatever the default run
+    has become."""
     root = Path(__file__).resolve().parent.parent / "experiments"
     cfgs = [jconfig.build_config(file_values=jconfig.load_config_file(root / "configs" / f"{config_file}.toml"))]
     while cfgs[-1].stages:
@@ -853,6 +883,10 @@ def test_committed_configs_still_build_the_step_their_results_were_trained_with(
                 assert getattr(now, k) == getattr(trained, k), (d.name, k)
         for k in ("generations_max", "walk_cost"):
             assert getattr(cfg.search, k) == getattr(saved_cfg.search, k), (d.name, k)
+        assert cfg.contact == saved_cfg.contact, d.name
+        assert cfg.controller.parts == saved_cfg.controller.parts, d.name
+        assert cfg.controller.gene_names() == saved_cfg.controller.gene_names(), d.name
+        assert cfg.cost == saved_cfg.cost, d.name
 
 
 def test_cma_sigma_genes_scale_the_first_generation_spread_of_the_named_genes(capsys, tmp_path):
