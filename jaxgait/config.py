@@ -163,8 +163,10 @@ REFLEX_COST = {"lam_speed": 100.0, "v_min": 1.0, "lam_effort": 1.0, "lam_grf": 1
 #: Since 2026-12-25 (§0.47, with DEFAULT_CONTACT and DEFAULT_CONTROLLER) the 20 s stage's vertical
 #: GRF penalty is 300 x the first stages' (lam_grf 3000, the weight of the GPU stage 3w, §0.32),
 #: and with it a walker's GRF term alone may pass the walk_cost of 100 (the 20 s walkers of §0.47's
-#: draws cost 9-190), so that stage goes on only while it has no genome below 900: a fall costs
-#: ≥ ~1e3 and a body that stands the 20 s ≥ 918 (SearchConfig.generations_max).
+#: draws cost 9-190), so that stage goes on only while it has no genome below 900, i.e. none that
+#: stays up for the 20 s: a fall costs ≥ ~1e3, a body that stands still ≥ 918, but one that
+#: shuffles on less (832 at 0.07 m/s in §0.47's seed 6), so there the rule tells staying up from
+#: falling, not walking from standing; the 10 s stage before it (walk_cost 100) does that.
 DEFAULT_STAGES = ({"sim": {"t_final": 10.0}, "search": {"generations": 20, "generations_max": 40},
                    "selection": {"seconds": 30.0}},
                   {"sim": {"t_final": 20.0, "robust_replicas": 2},
