@@ -33,7 +33,8 @@ def _log(dir_: Path) -> dict:
         m = re.match(r"seed (\d+) rc=(\d+) wall=(\d+)s", line)
         if not m:
             continue
-        seed, before = int(m.group(1)), rows.get(int(m.group(1)), {"wall_s": 0, "calls": 0})
+        seed = int(m.group(1))
+        before = rows.get(seed, {"wall_s": 0, "calls": 0})
         rows[seed] = {"rc": int(m.group(2)), "wall_s": before["wall_s"] + int(m.group(3)),
                       "calls": before["calls"] + 1, "bare_64": _bare(line, bare_all)}
     return rows

@@ -193,8 +193,10 @@ class SearchConfig(GAOperators):
     #: (≥ ~1e3 even for a fall in its last 1 %), a body that stands the horizon
     #: λ1 (v_data t_f)² + λ_v v_min² ≥ 151 (t_f ≥ 5 s), and one that walks it at ≥ 1 m/s
     #: (1.43 − v)² t_f² + ... ≤ 74 up to t_f = 20 s: C_w = 100 stops at the first generation
-    #: whose best walked the horizon at about 1 m/s or faster (docs/results.md §0.46). The default
-    #: run's first and third stages use it (config.DEFAULT_SEARCH, DEFAULT_STAGES).
+    #: whose best walked the horizon at about 1 m/s or faster (docs/results.md §0.46; a body that
+    #: moves at v < 1 m/s costs (v_data − v)² t_f² + λ_v (v_min − v)², 46.6 at 0.5 m/s over 5 s,
+    #: docs/optimizers.md). Every stage of the default run uses it, its 20 s stage with C_w = 900
+    #: (config.DEFAULT_SEARCH, DEFAULT_STAGES).
     generations_max: int = 0
     walk_cost: float = 100.0
     #: Bounds of the genome (None: the controller's declared gene bounds; build_config resolves
