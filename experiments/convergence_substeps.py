@@ -54,17 +54,22 @@ def main(argv=None):
     ap.add_argument("--t-final", type=float, default=2.0)
     ap.add_argument("--t-early", type=float, default=0.5)
     ap.add_argument("--json", help="write the table's numbers here")
+    ap.add_argument("--cases", nargs="+", metavar="DT_MS:N",
+                    help="the runs, dt in ms and sub-steps (default: the table's seven); the first is the "
+                         "reference, the second the base of the last columns")
     args = ap.parse_args(argv)
 
     from jaxgait.evaluate import read_run
 
     _, genome, cfg = read_run("convergence_substeps", args.run)          # exit 2 on a bad run
-    runs = [run(cfg, genome, dt, n, args.t_final) for dt, n in CASES]
+    cases = CASES if not args.cases else [(float(c.split(":")[0]) * 1e-3, int(c.split(":")[1])) for c in args.cases]
+    runs = [run(cfg, genome, dt, n, args.t_final) for dt, n in cases]
     ref = runs[0]
-    lines = [f"Run {Path(args.run).name}, {args.t_final:g} s; reference implicit dt = 0.125 ms; early window "
+    lines = [f"Run {Path(args.run).name}, {args.t_final:g} s; reference implicit dt = {cases[0][0] * 1e3:g} ms × "
+             f"{cases[0][1]}; early window "
              f"t ≤ {args.t_early:g} s.", "",
              "| dt (ms) | substeps | MJX calls / s | t_cmp (s) | max Δ COM (mm) | max Δ angle (deg) "
-             "| early Δ COM (mm) | early Δ angle (deg) | vs 0.25 ms × 1: max Δ COM (mm) | max Δ angle (deg) "
+             "| early Δ COM (mm) | early Δ angle (deg) | vs the second run: max Δ COM (mm) | max Δ angle (deg) "
              "| fall time (s) | heel strikes R/L | x_final (m) |",
              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     base = runs[1]

@@ -91,7 +91,7 @@ import numpy as np
 from .controller import ControllerSpec, is_legacy, spec_from_legacy
 from .ga import GAOperators
 from .params import (FEEDFORWARDS, LEGACY_CONTACT, LEGACY_SIM, MUSCLE_SETS, NORMAL_LAWS,  # noqa: F401
-                     PAPER_S, RECORDED_SIM, ContactParams, CostParams, MuscleParams, SimParams, muscle_set)
+                     PAPER_S, RECORDED_SIM, ROBUSTNESS_TEST, ContactParams, CostParams, MuscleParams, SimParams, muscle_set)
 
 N_S = 9
 OPTIMIZERS = ("ga", "cmaes")
@@ -167,11 +167,17 @@ REFLEX_COST = {"lam_speed": 100.0, "v_min": 1.0, "lam_effort": 1.0, "lam_grf": 1
 #: stays up for the 20 s: a fall costs ≥ ~1e3, a body that stands still ≥ 918, but one that
 #: shuffles on less (832 at 0.07 m/s in §0.47's seed 6), so there the rule tells staying up from
 #: falling, not walking from standing; the 10 s stage before it (walk_cost 100) does that.
+#: Since 2026-12-25 (§0.48) the 20 s stage's selection has the robustness round
+#: (SelectionConfig.robustness): among its candidates that walk the 30 s, the one that walks the
+#: most of the seven runs of issue 10 §5's test, ties to the first round's cost. On the draws of §0.47 it chose more robust
+#: walkers where there were some (seed 0: 3 of the 7 runs walked instead of 2, seed 7: 7 of 7
+#: instead of 4), at some cost in the joint angles' correlations (the later, cheaper genomes of
+#: the stage track the data better and are less robust).
 DEFAULT_STAGES = ({"sim": {"t_final": 10.0}, "search": {"generations": 20, "generations_max": 40},
                    "selection": {"seconds": 30.0}},
                   {"sim": {"t_final": 20.0, "robust_replicas": 2},
                    "search": {"generations": 12, "generations_max": 40, "walk_cost": 900.0},
-                   "selection": {"seconds": 30.0}, "cost": {"lam_grf": 3000.0}})
+                   "selection": {"seconds": 30.0, "robustness": True}, "cost": {"lam_grf": 3000.0}})
 
 
 @dataclass(frozen=True)
@@ -270,11 +276,15 @@ class SelectionConfig:
     the stage's ``sim.robust_replica_jitter`` and ``sim.robust_reduce``), so that the result is
     the candidate that walks whichever way float32's last bits fall, not the one that walked in
     the selection's batch (docs/results.md §0.46). 1 (the default): the stage's own
-    ``sim.robust_replicas``."""
+    ``sim.robust_replicas``. ``robustness``: a second round among the candidates that walk the
+    ``seconds``, which keeps the one that walks the most of the seven runs of issue 10 §5's
+    robustness test, ties to the first round's cost (params.ROBUSTNESS_TEST,
+    :func:`jaxgait.selection.choose_robust`)."""
 
     seconds: float = 0.0
     candidates: int = 16
     replicas: int = 1
+    robustness: bool = False
 
     def check(self, sim: SimParams) -> "SelectionConfig":
         """Self, or a ValueError (one line); a horizon ``sim`` can run over ``seconds``."""
@@ -290,6 +300,12 @@ class SelectionConfig:
         r = self.replicas
         if isinstance(r, bool) or not isinstance(r, int) or not 1 <= r <= 64:
             raise ValueError(f"selection.replicas must be an integer in 1..64, got {r!r}")
+        if not isinstance(self.robustness, bool):
+            raise ValueError(f"selection.robustness must be true or false, got {self.robustness!r}")
+        if self.robustness and self.seconds <= ROBUSTNESS_TEST["robust_push_t0"] + ROBUSTNESS_TEST["robust_push_duration"]:
+            raise ValueError(f"selection.robustness needs selection.seconds > "
+                             f"{ROBUSTNESS_TEST['robust_push_t0'] + ROBUSTNESS_TEST['robust_push_duration']:g} "
+                             f"(the test's push ends there), got {self.seconds:g}")
         return self
 
 
@@ -583,7 +599,7 @@ _GA_KEYS = {k: v for k, v in FLAT.items() if v[0] in ("search", "selection")}
 STAGE_FIELDS = ("search.population", "search.generations", "search.generations_max",
                 "search.walk_cost", "search.seed", "search.cma_sigma",
                 "sim.t_final", "sim.robust_samples", "sim.robust_replicas", "selection.seconds",
-                "selection.candidates", "selection.replicas")
+                "selection.candidates", "selection.replicas", "selection.robustness")
 #: Tables every field of which a stage may change.
 STAGE_TABLES = ("cost",)
 

@@ -698,6 +698,17 @@ REPLICA_JITTER = 1e-6
 #: Seed of ``evaluate --replicas``' draws (the robustness test's replicas); the search's replicas
 #: draw from another (``simulation.REPLICA_SEED``), so that the test stays held out.
 TEST_REPLICA_SEED = 0
+#: The robustness test of issue 10 §5 as SimParams robust samples (``robust_design = "axes"``):
+#: the nominal start, the initial forward speed × 1.1 and × 0.9, the initial trunk pitch ± 0.05
+#: rad, and a horizontal push of ± 50 N on the trunk COM for 0.2 s from t = 5 s, in that order;
+#: the runs of ``experiments/robustness.sh`` (experiments/robustness_runs.txt). One rollout
+#: each (no round-off replicas). The selection's second round (``[selection] robustness``,
+#: :func:`jaxgait.selection.choose_robust`) simulates them.
+ROBUSTNESS_TEST = {"robust_samples": 7, "robust_design": "axes", "robust_dv": 0.10,
+                   "robust_dpitch": 0.05, "robust_push": 50.0, "robust_push_t0": 5.0,
+                   "robust_push_duration": 0.2, "robust_replicas": 1, "robust_reduce": "mean"}
+#: The names of ROBUSTNESS_TEST's samples, in order (result.json's selection record).
+ROBUSTNESS_TEST_SAMPLES = ("nominal", "speed+10%", "speed-10%", "pitch+0.05", "pitch-0.05", "push+50N", "push-50N")
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,18 @@ generation, (x_g, C_g) for g = 1..G, and at the end, with ``select_seconds`` = T
     choice      k* = argmin_k C_T(x_k),   C_T the same cost (:mod:`jaxgait.cost`, robust over
                 the config's samples) of one rollout over T_sel instead of t_f
 
+With ``robustness`` on (a second round, [not in paper]): among the candidates that walk the
+T_sel (W, at least two), the choice is instead
+
+    k* = the k ∈ W that walks the most of the seven runs j of the robustness test of issue 10 §5
+         (params.ROBUSTNESS_TEST: the nominal start, initial speed ± 10 %, initial pitch
+         ± 0.05 rad, a ± 50 N push at 5 s; one rollout each over T_sel), ties to the lower C_T
+
+so the first round's choice stands unless another walker walks more of the seven. The result's
+robustness is then measured on runs that chose it (in sample); round-off replicas of the test
+(``evaluate --replicas``) and other perturbation sizes stay held out. It adds |W| · 7 · T_sel
+simulated seconds.
+
 All candidates are simulated in one batch (:meth:`Simulator.evaluate`, with the early exit).
 This is model selection on a held-out horizon, as in SCONE's practice of re-evaluating the best
 of several optimisations before reporting one; it adds K · T_sel simulated seconds to the
@@ -106,3 +118,38 @@ def choose(search_cost, generation, validation: dict, seconds: float) -> tuple[i
             for g, f, ci, t, fl in zip(generation, search_cost, c, validation["fall_time_s"],
                                        validation["fallen"])]
     return k, {"seconds": float(seconds), "candidates": rows, "chosen": k}
+
+
+def validate_robust(sim, X: np.ndarray) -> dict:
+    """The robustness test's outcome of candidates X (W, D) under ``sim`` (a simulator with the
+    robust samples of params.ROBUSTNESS_TEST): {"cost": (W,) the mean cost over the samples, and per
+    sample "sample_cost", "fall_time_s", "fallen" (W, K)} (:meth:`Simulator.sample_outcomes`,
+    its replica axis of 1 dropped)."""
+    import jax.numpy as jnp
+
+    o = sim.sample_outcomes(jnp.asarray(X, jnp.float32))
+    c = o["cost"].reshape(len(X), -1)
+    return {"cost": c.mean(axis=1), "sample_cost": c, "fall_time_s": o["fall_time_s"].reshape(len(X), -1),
+            "fallen": o["fallen"].reshape(len(X), -1)}
+
+
+def walkers(info: dict) -> list[int]:
+    """The indices of the candidates of a :func:`choose` record that walked the selection's horizon."""
+    return [i for i, r in enumerate(info["candidates"]) if not r["fallen"]]
+
+
+def choose_robust(k: int, info: dict, idx: list[int], robust: dict, samples: list[str]) -> tuple[int, dict]:
+    """(k*, the record with a "robustness" entry): the candidate of ``idx`` (the walkers) that
+    walks the most of the robustness test's runs (:func:`validate_robust`), ties to the lower
+    cost of the first round (:func:`choose`'s C_T), then to the first; ``k`` is the first
+    round's choice, kept in the record as "chosen_by_cost"."""
+    n = (~np.asarray(robust["fallen"], bool)).sum(axis=1)
+    c1 = np.asarray([info["candidates"][i]["cost"] for i in idx], np.float64)
+    j = int(np.lexsort((np.arange(len(idx)), np.where(np.isfinite(c1), c1, np.inf), -n))[0])
+    rows = [{"candidate": int(i), "walked": [name for name, f in zip(samples, fl) if not f],
+             "mean_cost": float(ci),
+             "fall_time_s": {name: float(t) for name, t, f in zip(samples, ft, fl) if f}}
+            for i, ci, ft, fl in zip(idx, robust["cost"], robust["fall_time_s"], robust["fallen"])]
+    out = dict(info, chosen=int(idx[j]), chosen_by_cost=int(k),
+               robustness={"samples": list(samples), "candidates": rows, "chosen": j})
+    return int(idx[j]), out

@@ -1059,6 +1059,7 @@ class Simulator:
         self.l_dist = float(self.gait.speed) * self.t_final
         self._evaluate = jax.jit(self._evaluate_impl, static_argnames=("record",))
         self._cost = jax.jit(functools.partial(self._cost_impl, early_exit=True))
+        self._sample_outcomes = jax.jit(functools.partial(self._sample_costs_impl, early_exit=True))
 
     # pure implementations (jitted in __init__) --------------------------------------------
     def _rollout(self, genome, speed_factor=1.0, dpitch=0.0, record=False, early_exit=False, push=None):
@@ -1114,6 +1115,14 @@ class Simulator:
         return np.concatenate([np.zeros((1, self.genome_size)), sp.robust_replica_jitter * z])
 
     def _cost_impl(self, s_batch, early_exit=False, with_horizon=False):
+        out, c = self._sample_costs_impl(s_batch, early_exit)
+        sp = self.sim_params
+        c = jnp.max(c, axis=1) if sp.robust_reduce == "max" else jnp.mean(c, axis=1)   # exact for R·K = 1
+        return (c, _horizon_fraction(out, self.t_final)) if with_horizon else c
+
+    def _sample_costs_impl(self, s_batch, early_exit=False):
+        """(the rollouts' Summary, leading (P·R,) or (P·R, K); the (P, R·K) costs, each genome's
+        replicas r = 0..R-1 in a row, each replica's K robust samples in a row)."""
         s_batch = s_batch.astype(self.dtype)
         sp = self.sim_params
         P, R = s_batch.shape[0], int(sp.robust_replicas)
@@ -1132,9 +1141,7 @@ class Simulator:
             f_k = jax.vmap(lambda s, fvk, dpk, pk: self._rollout(s, fvk, dpk, early_exit=early_exit, push=pk),
                            in_axes=(None, 0, 0, None if push is None else 0))
             out = jax.vmap(lambda s: f_k(s, fv, dp, push))(s_batch)    # leading (P·R, K)
-        c = cost_fn(out, self.l_dist, self.cost_params).reshape(P, -1)   # (P, R·K)
-        c = jnp.max(c, axis=1) if sp.robust_reduce == "max" else jnp.mean(c, axis=1)   # exact for R·K = 1
-        return (c, _horizon_fraction(out, self.t_final)) if with_horizon else c
+        return out, cost_fn(out, self.l_dist, self.cost_params).reshape(P, -1)   # (P, R·K)
 
     def _compacted_rollouts(self, s_batch):
         """The early-exit rollouts of ``_cost_impl`` (s_batch (M, G), each under every robust
@@ -1174,6 +1181,20 @@ class Simulator:
         and robust_replicas (P · R · K rollouts in one batch); jitted, with the early exit
         (not reverse-differentiable: use :meth:`cost_fn`)."""
         return self._cost(self._check(s_batch))
+
+    def sample_outcomes(self, s_batch) -> dict:
+        """Every robust sample's outcome, not reduced: {"cost": (P, R, K), "fall_time_s": (P, R, K)
+        (t_f where the rollout walked it), "fallen": (P, R, K) bool (fallen or diverged)}, R =
+        SimParams.robust_replicas, K = robust_samples (index 0 the nominal start, then the
+        perturbations of ``robust_design``). One batch with the early exit, as :meth:`cost`;
+        :meth:`cost` is the ``robust_reduce`` of "cost" over (R, K). Host numpy arrays."""
+        P = int(self._check(s_batch).shape[0])
+        R, K = int(self.sim_params.robust_replicas), max(int(self.sim_params.robust_samples), 1)
+        out, c = self._sample_outcomes(self._check(s_batch))
+        fallen = np.asarray(out.fallen, bool) | np.asarray(out.diverged, bool)
+        t = np.where(fallen, np.asarray(out.fall_time, np.float64), self.t_final)
+        return {"cost": np.asarray(c, np.float64).reshape(P, R, K), "fall_time_s": t.reshape(P, R, K),
+                "fallen": fallen.reshape(P, R, K)}
 
     def cost_fn(self, early_exit: bool = False, with_horizon: bool = False):
         """The pure function s_batch -> (P,) costs. ``early_exit=False`` (default): plain scans,

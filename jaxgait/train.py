@@ -60,14 +60,15 @@ OUTPUTS = (CHECKPOINT, RESULT, "metrics.json", "cost_history.csv", "fig3_cost.pn
 #: Config keys (flat layout, config.FLAT) a --resume may change (they do not affect the GA
 #: trajectory already computed).
 RESUME_MUTABLE = ("generations", "refine_steps", "progress", "devices", "out", "select_seconds",
-                  "select_candidates", "select_replicas")
+                  "select_candidates", "select_replicas", "select_robustness")
 HISTORY_KEYS = ("best", "mean", "best_ever")
 
 #: Command-line flag -> config key (the flat layout: config.FLAT gives its table).
 _FLAG_FIELDS = {"optimizer": "optimizer", "muscles": "muscles", "feedforward": "feedforward", "population": "population", "generations": "generations", "seed": "seed",
                 "t_final": "t_final", "data": "data", "out": "out",
                 "refine_steps": "refine_steps", "devices": "devices",
-                "select_seconds": "select_seconds", "select_replicas": "select_replicas"}
+                "select_seconds": "select_seconds", "select_replicas": "select_replicas",
+                "select_robustness": "select_robustness"}
 
 
 # --------------------------------------------------------------------------------------------
@@ -101,6 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--select-replicas", dest="select_replicas", type=int, default=None, metavar="R",
                    help="the selection's cost over R round-off replicas of each candidate "
                         "(1: the stage's sim.robust_replicas; default: the preset's)")
+    p.add_argument("--select-robustness", dest="select_robustness", choices=("on", "off"), default=None,
+                   help="on: among the candidates that walk the selection's horizon, keep the one of "
+                        "that walks the most of the robustness test's seven runs (default: the preset's)")
     p.add_argument("--refine-steps", dest="refine_steps", type=int, default=None)
     p.add_argument("--devices", type=int, default=None, help="devices to use (default: all)")
     p.add_argument("--init-from", dest="init_from", metavar="DIR", default=None,
@@ -117,6 +121,8 @@ def _explicit(args) -> dict:
          if getattr(args, flag) is not None}
     if args.no_progress:
         d["progress"] = False
+    if "select_robustness" in d:
+        d["select_robustness"] = d["select_robustness"] == "on"
     if d.get("data") is not None:                   # one spelling of a path: the absolute one
         d["data"] = str(Path(d["data"]).resolve())
     return d
@@ -552,7 +558,32 @@ def maybe_select(cfg: TrainConfig, gait, archive: dict, best_s, best_cost: float
           f"{'falls at ' + format(row['fall_time_s'], '.2f') + ' s' if row['fallen'] else 'no fall'}; "
           f"{sum(not r['fallen'] for r in info['candidates'])} of {len(f)} walk the "
           f"{cfg.selection.seconds:g} s) in {info['wall_s']:.0f} s", file=sys.stderr)
-    return X[k], (float(f[k]) if row["search_cost"] is not None else None), info
+    if cfg.selection.robustness:
+        k, info = select_robust(cfg, gait, X, k, info)
+    return X[k], (float(f[k]) if info["candidates"][k]["search_cost"] is not None else None), info
+
+
+def select_robust(cfg: TrainConfig, gait, X: np.ndarray, k: int, info: dict) -> tuple[int, dict]:
+    """The selection's second round (``[selection] robustness``, :func:`selection.choose_robust`):
+    the walkers of the first round under the seven runs of the robustness test; (k*, record)."""
+    from .params import ROBUSTNESS_TEST, ROBUSTNESS_TEST_SAMPLES
+    idx = selection.walkers(info)
+    if len(idx) < 2:
+        return k, dict(info, robustness=None)
+    sim_r = build_simulator(cfg, gait, t_final=cfg.selection.seconds, sim_overrides=ROBUSTNESS_TEST)
+    t0 = time.perf_counter()
+    k2, info = selection.choose_robust(k, info, idx, selection.validate_robust(sim_r, X[idx]),
+                                       list(ROBUSTNESS_TEST_SAMPLES))
+    info["robustness"]["wall_s"] = time.perf_counter() - t0
+    rows = info["robustness"]["candidates"]
+    best = rows[info["robustness"]["chosen"]]
+    print(f"{PROG}: robustness round over the {len(idx)} walkers (the {len(ROBUSTNESS_TEST_SAMPLES)} runs of "
+          f"the robustness test, {cfg.selection.seconds:g} s each): candidate {k2} walks "
+          f"{len(best['walked'])} of {len(ROBUSTNESS_TEST_SAMPLES)} "
+          f"({'the first round' + chr(39) + 's choice' if k2 == k else 'the first round chose ' + str(k)}); "
+          f"the walkers walk {', '.join(str(len(r['walked'])) for r in rows)} in "
+          f"{info['robustness']['wall_s']:.0f} s", file=sys.stderr)
+    return k2, info
 
 
 def maybe_refine(sim, cfg: TrainConfig, best_s, best_cost) -> tuple[np.ndarray, float | None, dict | None]:

@@ -24,7 +24,8 @@ STRINGS = ("cmaes", "blx", "mjx_euler", "body", "gauss", "ce", "mean", "axes", "
 
 
 #: Other fields of the same table that a field needs (the quick preset runs the GA).
-NEEDS = {("search", "cma_sigma_genes"): {"optimizer": "cmaes"}}
+NEEDS = {("search", "cma_sigma_genes"): {"optimizer": "cmaes"},
+         ("selection", "robustness"): {"seconds": 30.0}}   # the test's push ends at 5.2 s
 
 
 def _toml(value) -> str:
@@ -99,6 +100,8 @@ def test_every_field_is_settable_under_its_table(tmp_path, table, name, value):
     assert getattr(cfg, table) != getattr(below, table)
     assert jconfig.TrainConfig.from_dict(cfg.to_dict()) == cfg
     flat = [k for k, path in jconfig.FLAT.items() if path == (table, name)]
+    flat_key = {path: k for k, path in jconfig.FLAT.items()}                 # a needed field's flat key
+    extra = "".join(f"{flat_key[(table, k)]} = {_toml(v)}\n" for k, v in needs.items())
     for k in flat:
         f.write_text(f'preset = "quick"\n{extra}{k} = {_toml(value)}\n')
         assert jconfig.build_config(file_values=jconfig.load_config_file(f)) == cfg, k

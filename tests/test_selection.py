@@ -50,3 +50,31 @@ def test_choice_is_the_lowest_validation_cost_ties_to_the_better_search_cost():
     val["cost"] = np.array([9.0, 8.0, 1.0])
     k, info = selection.choose([1.0, 2.0, np.inf], [7, 8, 0], val, 20.0)
     assert k == 2 and info["candidates"][2]["search_cost"] is None
+
+
+def test_robustness_round_keeps_the_walker_that_walks_the_most_runs_ties_to_the_first_rounds_cost():
+    """selection.choose_robust: among the walkers of the first round, the one that walks the most
+    of the robustness test's runs wins, though the first round preferred another; among equally
+    robust walkers the lower first-round cost wins (not the lower mean over the runs); the
+    record names, per walker, the runs it walked and the fall times of the others, and keeps
+    the first round's choice."""
+    val = {"cost": np.array([1.0, 5.0, 3.0, 4.0]), "fall_time_s": np.array([30.0, 2.0, 30.0, 30.0]),
+           "fallen": np.array([False, True, False, False])}
+    k, info = selection.choose([1.0, 2.0, 3.0, 4.0], [1, 2, 3, 4], val, 30.0)
+    idx = selection.walkers(info)
+    assert k == 0 and idx == [0, 2, 3]
+    names = ["nominal", "a", "b"]
+    fallen = np.array([[False, True, True], [False, False, True], [False, False, True]])
+    sample_cost = np.array([[1.0, 9e3, 8e3], [3.0, 4.0, 7e3], [2.0, 1.0, 6e3]])
+    robust = {"cost": sample_cost.mean(axis=1), "sample_cost": sample_cost,
+              "fall_time_s": np.where(fallen, 1.5, 30.0), "fallen": fallen}
+    k2, rec = selection.choose_robust(k, info, idx, robust, names)
+    assert k2 == 2 and rec["chosen"] == 2 and rec["chosen_by_cost"] == 0     # 3 (cost 4) has the lower mean
+    r = rec["robustness"]
+    assert r["chosen"] == 1 and [c["candidate"] for c in r["candidates"]] == idx
+    assert r["candidates"][0]["walked"] == ["nominal"] and r["candidates"][0]["fall_time_s"] == {"a": 1.5, "b": 1.5}
+    assert info["chosen"] == 0                                         # the first round's record untouched
+    robust["fallen"] = np.zeros((3, 3), bool)                          # all walk all: the first round's choice
+    assert selection.choose_robust(k, info, idx, robust, names)[0] == 0
+    info["candidates"][0]["cost"] = np.nan                             # a non-finite first-round cost last
+    assert selection.choose_robust(k, info, idx, robust, names)[0] == 2

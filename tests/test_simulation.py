@@ -586,3 +586,54 @@ def test_body_rate_bookkeeping_keeps_the_trajectory_and_bounds_the_fall_time():
     for i in (0, 2):
         b_sub, b_bod = np.asarray(sub.barrier_mean)[i], np.asarray(bod.barrier_mean)[i]
         assert b_sub <= b_bod <= 1.1 * b_sub, (i, b_sub, b_bod)
+
+
+def test_sample_outcomes_are_each_replica_and_samples_own_rollout_unreduced():
+    """:meth:`Simulator.sample_outcomes`: the (P, R, K) costs that :meth:`Simulator.cost`
+    reduces (here the mean), and sample k of replica 0 is the rollout of ``evaluate`` from that
+    sample's perturbed start (another program: float32 round-off), its fall time included: over
+    0.6 s the paper's s falls (~0.45 s), and the perturbations move the fall."""
+    sp = SimParams(t_final=0.6, robust_samples=5, robust_design="axes", robust_dv=0.1, robust_dpitch=0.05,
+                   robust_replicas=2, robust_reduce="mean")
+    sim = S.Simulator(sim_params=sp)
+    genomes = jnp.asarray(np.stack([PAPER_S, 1.05 * PAPER_S]), jnp.float32)
+    o = sim.sample_outcomes(genomes)
+    assert o["cost"].shape == o["fall_time_s"].shape == o["fallen"].shape == (2, 2, 5)
+    np.testing.assert_allclose(np.asarray(sim.cost(genomes), np.float64), o["cost"].mean(axis=(1, 2)), rtol=1e-6)
+    assert o["fallen"].all() and (o["fall_time_s"] < sim.t_final).all()
+    fv, dp, _ = (np.asarray(x, np.float64) for x in sim._perturbations())
+    for k in range(5):
+        out = sim.evaluate(genomes, speed_factor=float(fv[k]), dpitch=float(dp[k]))
+        np.testing.assert_allclose(o["cost"][:, 0, k], np.asarray(cost_of(out, sim.l_dist, sim.cost_params)),
+                                   rtol=2e-5)
+        np.testing.assert_allclose(o["fall_time_s"][:, 0, k], np.asarray(out.fall_time), atol=2 * sp.dt)
+    assert np.ptp(o["fall_time_s"][0, 0]) > 0.01, o["fall_time_s"][0, 0]     # the samples differ
+
+
+def test_the_robustness_test_as_robust_samples_is_the_seven_runs_of_robustness_sh():
+    """params.ROBUSTNESS_TEST (the selection's robustness round) and the runs of
+    experiments/robustness.sh (experiments/robustness_runs.txt, what the results report) are
+    the same seven perturbations, in the order of params.ROBUSTNESS_TEST_SAMPLES."""
+    from pathlib import Path
+
+    from jaxgait.params import ROBUSTNESS_TEST, ROBUSTNESS_TEST_SAMPLES
+    sp = SimParams(t_final=6.0, **ROBUSTNESS_TEST)
+    sim = S.Simulator(sim_params=sp)
+    fv, dp, push = (np.asarray(x, np.float64) for x in sim._perturbations())
+    runs = []
+    for line in (Path(__file__).parent.parent / "experiments" / "robustness_runs.txt").read_text().splitlines():
+        name, *args = line.split()
+        r = {"v": 1.0, "p": 0.0, "push": (0.0, sp.robust_push_t0, sp.robust_push_duration)}
+        for i, a in enumerate(args):
+            if a == "--init-speed-factor":
+                r["v"] = float(args[i + 1])
+            elif a == "--init-dpitch":
+                r["p"] = float(args[i + 1])
+            elif a.startswith("--push="):
+                r["push"] = tuple(float(x) for x in a.split("=")[1].split(","))
+        runs.append(r)
+    assert len(runs) == len(ROBUSTNESS_TEST_SAMPLES) == sp.robust_samples == 7
+    np.testing.assert_allclose(fv, [r["v"] for r in runs], atol=1e-6)
+    np.testing.assert_allclose(dp, [r["p"] for r in runs], atol=1e-7)
+    np.testing.assert_allclose(push, [r["push"] for r in runs], atol=1e-6)
+    assert sim._robust_pushes and sp.robust_replicas == 1

@@ -351,6 +351,7 @@ def test_the_default_run_lands_on_hunt_crossley_with_the_landing_part_and_the_ot
         stages.append(jconfig.stage_config(stages[-1]))
         assert [c.cost.lam_grf for c in stages] == [10.0, 10.0, 3000.0]
         assert [c.search.walk_cost for c in stages] == [100.0, 100.0, 900.0]
+        assert [c.selection.robustness for c in stages] == [False, False, True]
         assert all(c.contact.normal_law == "hunt_crossley" for c in stages)
     for name in ("quick", "paper", "walk", "walk-gpu", "walk-track", "reflex-5s", "reflex-gpu", "hybrid"):
         cfg = jconfig.build_config(preset=name)
@@ -721,7 +722,7 @@ def test_stage_config_lays_each_stage_over_the_one_before():
     a, b = _paths(first.to_dict()), _paths(third.to_dict())
     assert {k for k in a if b[k] != a[k]} == {"sim.t_final", "sim.robust_replicas", "search.generations",
                                               "search.generations_max", "search.walk_cost", "cost.lam_grf",
-                                              "selection.seconds", "stage", "stages"}
+                                              "selection.seconds", "selection.robustness", "stage", "stages"}
     with pytest.raises(jconfig.ConfigError, match="no stage follows"):
         jconfig.stage_config(third)
 
@@ -858,12 +859,17 @@ def test_selection_keeps_the_start_genome_when_the_search_found_nothing_better()
     ("default_compact", "cpu_reflex_staged_compact", ()),
     # preset "default" before its contact, controller and 20 s stage's GRF weight (2026-12-25)
     ("default_gh10_staged_robust", "cpu_reflex_staged_robust", ()),
+    # preset "default" before its 20 s stage's selection had the robustness round (2026-12-25)
+    ("default_hc_landing_robust", "cpu_default_hc_robust", ()),
+    # the default run since 2026-12-25 (§0.48), written out
+    ("default_hc_robust_select", "cpu_default_hc_select", ()),
 ])
 def test_committed_configs_still_build_the_step_their_results_were_trained_with(config_file, result_dir, skip):
     """A config file in experiments/configs, loaded today, gives, stage by stage, the numerical
     step (sub-steps, bookkeeping, solver, loops, decimation, dt, compaction), the round-off
     replicas of the cost and the search's extension (generations_max, walk_cost), the ground
-    contact, the controller and the cost that the committed result it made recorded (OUT/stage1,
+    contact, the controller, the cost and the selection's robustness round that the committed
+    result it made recorded (OUT/stage1,
     OUT/stage2, ..., OUT), so the documented command re-runs that search whatever the default run
     has become."""
     root = Path(__file__).resolve().parent.parent / "experiments"
@@ -887,6 +893,7 @@ def test_committed_configs_still_build_the_step_their_results_were_trained_with(
         assert cfg.controller.parts == saved_cfg.controller.parts, d.name
         assert cfg.controller.gene_names() == saved_cfg.controller.gene_names(), d.name
         assert cfg.cost == saved_cfg.cost, d.name
+        assert cfg.selection.robustness == saved_cfg.selection.robustness, d.name
 
 
 def test_cma_sigma_genes_scale_the_first_generation_spread_of_the_named_genes(capsys, tmp_path):
@@ -970,6 +977,8 @@ def test_a_search_without_a_walker_goes_on_until_one_generation_is_below_walk_co
     ("[search]\ngenerations_max = 1\n", "search.generations_max must be 0 (off) or an integer >= "),
     ("[search]\nwalk_cost = 0.0\n", "search.walk_cost must be > 0"),
     ("[selection]\nreplicas = 0\n", "selection.replicas must be an integer in 1..64"),
+    ("[selection]\nrobustness = 1\n", "selection.robustness must be true or false"),
+    ("[selection]\nseconds = 5.0\nrobustness = true\n", "selection.robustness needs selection.seconds > 5.2"),
 ])
 def test_bad_extension_or_selection_replicas_exit_2_with_one_line(tmp_path, capsys, table, message):
     cfg = tmp_path / "bad.toml"
@@ -1002,3 +1011,28 @@ def test_selection_replicas_rank_each_candidate_by_the_reduce_of_its_copies_alon
         assert len(set(alone)) == 3                          # the copies are different rollouts
         assert row["cost"] == pytest.approx(max(alone), rel=1e-3)
     assert info["chosen"] == int(np.argmin([r["cost"] for r in rows]))
+
+
+def test_selection_robustness_round_simulates_the_walkers_under_the_seven_runs():
+    """``[selection] robustness``: ``train.select_robust`` takes the first round's walkers only
+    (here candidates 0 and 2), simulates each under the robustness test's seven runs and records
+    per walker which it walked and when it fell in the others; the paper's controller falls in
+    every run, within the first second, whatever the start. Fewer than two walkers: no round."""
+    from jaxgait.params import ROBUSTNESS_TEST_SAMPLES
+    cfg = jconfig.build_config(preset="quick", overrides={"t_final": 0.3, "init_default": True,
+                                                          "select_seconds": 5.5, "select_robustness": True})
+    X = np.stack([np.full(9, 0.5), np.full(9, 1.0), np.full(9, 1.5)])
+    info = {"candidates": [{"fallen": False, "cost": 1.0}, {"fallen": True, "cost": 9.0},
+                           {"fallen": False, "cost": 2.0}], "chosen": 0}
+    k, rec = jtrain.select_robust(cfg, None, X, 0, info)
+    r = rec["robustness"]
+    assert k in (0, 2) and rec["chosen"] == k and rec["chosen_by_cost"] == 0
+    assert [c["candidate"] for c in r["candidates"]] == [0, 2] and r["samples"] == list(ROBUSTNESS_TEST_SAMPLES)
+    for c in r["candidates"]:
+        assert c["walked"] == [] and set(c["fall_time_s"]) == set(ROBUSTNESS_TEST_SAMPLES)
+        assert all(0.0 < t < 1.5 for t in c["fall_time_s"].values()), c
+    assert k == 0                          # neither walks a run: the first round's choice stands
+    one = {"candidates": [{"fallen": False}, {"fallen": True}, {"fallen": True}], "chosen": 0}
+    assert jtrain.select_robust(cfg, None, X, 0, one) == (0, dict(one, robustness=None))
+    with pytest.raises(jeval.UsageError, match="--select-robustness: invalid choice"):
+        jtrain.build_parser().parse_args(["--select-robustness", "yes"])
