@@ -279,7 +279,8 @@ class SelectionConfig:
     ``sim.robust_replicas``. ``robustness``: a second round among the candidates that walk the
     ``seconds``, which keeps the one that walks the most of the seven runs of issue 10 §5's
     robustness test, ties to the first round's cost (params.ROBUSTNESS_TEST,
-    :func:`jaxgait.selection.choose_robust`)."""
+    :func:`jaxgait.selection.choose_robust`); moot without a selection (``seconds`` 0), and
+    refused with a horizon that ends before the test's push does."""
 
     seconds: float = 0.0
     candidates: int = 16
@@ -302,7 +303,7 @@ class SelectionConfig:
             raise ValueError(f"selection.replicas must be an integer in 1..64, got {r!r}")
         if not isinstance(self.robustness, bool):
             raise ValueError(f"selection.robustness must be true or false, got {self.robustness!r}")
-        if self.robustness and self.seconds <= ROBUSTNESS_TEST["robust_push_t0"] + ROBUSTNESS_TEST["robust_push_duration"]:
+        if self.robustness and 0 < self.seconds <= ROBUSTNESS_TEST["robust_push_t0"] + ROBUSTNESS_TEST["robust_push_duration"]:
             raise ValueError(f"selection.robustness needs selection.seconds > "
                              f"{ROBUSTNESS_TEST['robust_push_t0'] + ROBUSTNESS_TEST['robust_push_duration']:g} "
                              f"(the test's push ends there), got {self.seconds:g}")

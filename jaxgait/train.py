@@ -104,7 +104,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(1: the stage's sim.robust_replicas; default: the preset's)")
     p.add_argument("--select-robustness", dest="select_robustness", choices=("on", "off"), default=None,
                    help="on: among the candidates that walk the selection's horizon, keep the one of "
-                        "that walks the most of the robustness test's seven runs (default: the preset's)")
+                        "that walks the most of the robustness test's seven runs (default: the preset's; in "
+                        "a staged search, of every stage whose table does not set it)")
     p.add_argument("--refine-steps", dest="refine_steps", type=int, default=None)
     p.add_argument("--devices", type=int, default=None, help="devices to use (default: all)")
     p.add_argument("--init-from", dest="init_from", metavar="DIR", default=None,

@@ -353,6 +353,10 @@ def test_the_default_run_lands_on_hunt_crossley_with_the_landing_part_and_the_ot
         assert [c.search.walk_cost for c in stages] == [100.0, 100.0, 900.0]
         assert [c.selection.robustness for c in stages] == [False, False, True]
         assert all(c.contact.normal_law == "hunt_crossley" for c in stages)
+    # the flag reaches the stages whose tables do not set it; moot where a stage does not select
+    flagged = jconfig.build_config(overrides={"select_robustness": True})
+    assert (flagged.selection.seconds, flagged.selection.robustness) == (0.0, True)
+    assert jconfig.stage_config(flagged).selection.robustness
     for name in ("quick", "paper", "walk", "walk-gpu", "walk-track", "reflex-5s", "reflex-gpu", "hybrid"):
         cfg = jconfig.build_config(preset=name)
         assert cfg.contact == jconfig.ContactParams(), name
