@@ -27,6 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
+
 def run_candidates(run: Path):
     """(X (K, D), search costs (K,), generations (K,), the chosen index, cfg) of a saved run."""
     from jaxgait import selection

@@ -96,14 +96,14 @@ def validate(sim, X: np.ndarray) -> dict:
     import jax.numpy as jnp
 
     from .cost import cost
+    from .simulation import fall_outcome
     s = jnp.asarray(X, jnp.float32)
     out = sim.evaluate(s)
     if sim.cost_is_one_rollout:                       # the cost is this rollout's
         c = np.asarray(cost(out, sim.l_dist, sim.cost_params), np.float64)
     else:
         c = np.asarray(sim.cost(s), np.float64)
-    fallen = np.asarray(out.fallen, bool) | np.asarray(out.diverged, bool)   # neither walks
-    t = np.where(fallen, np.asarray(out.fall_time, np.float64), sim.t_final)
+    fallen, t = fall_outcome(out, sim.t_final)
     return {"cost": c, "fall_time_s": t, "fallen": fallen}
 
 
@@ -123,14 +123,13 @@ def choose(search_cost, generation, validation: dict, seconds: float) -> tuple[i
 def validate_robust(sim, X: np.ndarray) -> dict:
     """The robustness test's outcome of candidates X (W, D) under ``sim`` (a simulator with the
     robust samples of params.ROBUSTNESS_TEST): {"cost": (W,) the mean cost over the samples, and per
-    sample "sample_cost", "fall_time_s", "fallen" (W, K)} (:meth:`Simulator.sample_outcomes`,
-    its replica axis of 1 dropped)."""
+    sample "fall_time_s", "fallen" (W, K)} (:meth:`Simulator.sample_outcomes`, its replica axis
+    of 1 dropped)."""
     import jax.numpy as jnp
 
     o = sim.sample_outcomes(jnp.asarray(X, jnp.float32))
-    c = o["cost"].reshape(len(X), -1)
-    return {"cost": c.mean(axis=1), "sample_cost": c, "fall_time_s": o["fall_time_s"].reshape(len(X), -1),
-            "fallen": o["fallen"].reshape(len(X), -1)}
+    return {"cost": o["cost"].reshape(len(X), -1).mean(axis=1),
+            "fall_time_s": o["fall_time_s"].reshape(len(X), -1), "fallen": o["fallen"].reshape(len(X), -1)}
 
 
 def walkers(info: dict) -> list[int]:

@@ -845,6 +845,13 @@ def rollout_one(st: Statics, mx, data0, genome, tables: Tables, q0_legs, qd0_leg
     return _summarize(st, state, traj, tables)
 
 
+def fall_outcome(out: Summary, t_final: float) -> tuple[np.ndarray, np.ndarray]:
+    """(fallen, fall time (s)) of rollouts as host arrays of ``out``'s leading shape: fallen or
+    diverged (neither walks), and the fall time, t_final where the rollout walked the horizon."""
+    fallen = np.asarray(out.fallen, bool) | np.asarray(out.diverged, bool)
+    return fallen, np.where(fallen, np.asarray(out.fall_time, np.float64), t_final)
+
+
 def _horizon_fraction(out: Summary, t_final: float):
     """max fall_time / t_f of a batch (Simulator.cost_fn's ``with_horizon``): () float."""
     return jnp.max(out.fall_time) / t_final
@@ -1188,11 +1195,11 @@ class Simulator:
         SimParams.robust_replicas, K = robust_samples (index 0 the nominal start, then the
         perturbations of ``robust_design``). One batch with the early exit, as :meth:`cost`;
         :meth:`cost` is the ``robust_reduce`` of "cost" over (R, K). Host numpy arrays."""
-        P = int(self._check(s_batch).shape[0])
+        s_batch = self._check(s_batch)
+        P = int(s_batch.shape[0])
         R, K = int(self.sim_params.robust_replicas), max(int(self.sim_params.robust_samples), 1)
-        out, c = self._sample_outcomes(self._check(s_batch))
-        fallen = np.asarray(out.fallen, bool) | np.asarray(out.diverged, bool)
-        t = np.where(fallen, np.asarray(out.fall_time, np.float64), self.t_final)
+        out, c = self._sample_outcomes(s_batch)
+        fallen, t = fall_outcome(out, self.t_final)
         return {"cost": np.asarray(c, np.float64).reshape(P, R, K), "fall_time_s": t.reshape(P, R, K),
                 "fallen": fallen.reshape(P, R, K)}
 

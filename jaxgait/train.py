@@ -103,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the selection's cost over R round-off replicas of each candidate "
                         "(1: the stage's sim.robust_replicas; default: the preset's)")
     p.add_argument("--select-robustness", dest="select_robustness", choices=("on", "off"), default=None,
-                   help="on: among the candidates that walk the selection's horizon, keep the one of "
+                   help="on: among the candidates that walk the selection's horizon, keep the one "
                         "that walks the most of the robustness test's seven runs (default: the preset's; in "
                         "a staged search, of every stage whose table does not set it)")
     p.add_argument("--refine-steps", dest="refine_steps", type=int, default=None)
@@ -578,10 +578,10 @@ def select_robust(cfg: TrainConfig, gait, X: np.ndarray, k: int, info: dict) -> 
     info["robustness"]["wall_s"] = time.perf_counter() - t0
     rows = info["robustness"]["candidates"]
     best = rows[info["robustness"]["chosen"]]
+    which = "the first round's choice" if k2 == k else f"the first round chose {k}"
     print(f"{PROG}: robustness round over the {len(idx)} walkers (the {len(ROBUSTNESS_TEST_SAMPLES)} runs of "
           f"the robustness test, {cfg.selection.seconds:g} s each): candidate {k2} walks "
-          f"{len(best['walked'])} of {len(ROBUSTNESS_TEST_SAMPLES)} "
-          f"({'the first round' + chr(39) + 's choice' if k2 == k else 'the first round chose ' + str(k)}); "
+          f"{len(best['walked'])} of {len(ROBUSTNESS_TEST_SAMPLES)} ({which}); "
           f"the walkers walk {', '.join(str(len(r['walked'])) for r in rows)} in "
           f"{info['robustness']['wall_s']:.0f} s", file=sys.stderr)
     return k2, info

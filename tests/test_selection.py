@@ -66,7 +66,7 @@ def test_robustness_round_keeps_the_walker_that_walks_the_most_runs_ties_to_the_
     names = ["nominal", "a", "b"]
     fallen = np.array([[False, True, True], [False, False, True], [False, False, True]])
     sample_cost = np.array([[1.0, 9e3, 8e3], [3.0, 4.0, 7e3], [2.0, 1.0, 6e3]])
-    robust = {"cost": sample_cost.mean(axis=1), "sample_cost": sample_cost,
+    robust = {"cost": sample_cost.mean(axis=1),
               "fall_time_s": np.where(fallen, 1.5, 30.0), "fallen": fallen}
     k2, rec = selection.choose_robust(k, info, idx, robust, names)
     assert k2 == 2 and rec["chosen"] == 2 and rec["chosen_by_cost"] == 0     # 3 (cost 4) has the lower mean
