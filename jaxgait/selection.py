@@ -10,8 +10,16 @@ generation, (x_g, C_g) for g = 1..G, and at the end, with ``select_seconds`` = T
                 starts from the result of the one before, and must not end worse than it:
                 CMA-ES never evaluates its centre x_0 itself, and the GA's archive holds x_0
                 only where it was its generation's best)
-    choice      k* = argmin_k C_T(x_k),   C_T the same cost (:mod:`jaxgait.cost`, robust over
-                the config's samples) of one rollout over T_sel instead of t_f
+    choice      k* = argmin_{k ∈ W} C_T(x_k) when W ≠ ∅, else argmin_k C_T(x_k); C_T the same
+                cost (:mod:`jaxgait.cost`, robust over the config's samples) of one rollout over
+                T_sel instead of t_f, W the candidates whose nominal rollout walks the T_sel
+
+A walker comes first because a robust C_T (the worst or the mean over perturbed starts or
+round-off replicas) can rank a candidate that falls nominally below one that walks nominally
+and falls from a perturbed start only: both costs are then those of falls (docs/results.md
+§0.49, where a stage with a +10 % start in its cost would otherwise have ended on a genome that
+falls at 5.4 s, its start walking). None of the 78 selections recorded in the committed results
+and the draws of §0.46–§0.48 had a fallen choice beside a walker, so the rule changes none of them.
 
 With ``robustness`` on (a second round, [not in paper]): among the candidates that walk the
 T_sel (W, at least two), the choice is instead
@@ -108,10 +116,13 @@ def validate(sim, X: np.ndarray) -> dict:
 
 
 def choose(search_cost, generation, validation: dict, seconds: float) -> tuple[int, dict]:
-    """(k*, the record written to result.json["selection"]): the candidate of lowest C_T, ties
-    to the better search cost (candidates come best first)."""
+    """(k*, the record written to result.json["selection"]): the candidate of lowest C_T among
+    those that walk the T_sel (all of them when none does), ties to the better search cost
+    (candidates come best first)."""
     c = np.asarray(validation["cost"], np.float64)
-    k = int(np.argmin(np.where(np.isfinite(c), c, np.inf)))
+    pool = np.isfinite(c)
+    walks = pool & ~np.asarray(validation["fallen"], bool)
+    k = int(np.argmin(np.where(walks if walks.any() else pool, c, np.inf)))
     rows = [{"generation": int(g), "search_cost": float(f) if np.isfinite(f) else None,
              "cost": float(ci),
              "fall_time_s": float(t), "fallen": bool(fl)}

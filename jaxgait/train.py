@@ -291,6 +291,11 @@ def prepare(args, *, writer: bool = True) -> tuple[TrainConfig, "jio.Checkpoint 
             return staged
     ckpt = jio.load_checkpoint(out / CHECKPOINT)             # CheckpointError: missing / corrupt
     saved = TrainConfig.from_dict(ckpt.meta.get("config", {}), source=f"{out / CHECKPOINT}")
+    if saved.stages and out.name != stage_dir(Path(), saved).name:
+        # its later stages run in out's parent (stage_root), written over whatever is there
+        raise UsageError(f"--resume --out {out}: holds stage {saved.stage + 1} of a staged run, whose later "
+                         f"stages run in the directory above it; resume it as stage{saved.stage + 1} "
+                         f"inside its run's directory, or resume that directory")
     return _resumed(saved, flags, out), ckpt                 # out: where the checkpoint was found
 
 

@@ -52,6 +52,19 @@ def test_choice_is_the_lowest_validation_cost_ties_to_the_better_search_cost():
     assert k == 2 and info["candidates"][2]["search_cost"] is None
 
 
+def test_a_candidate_that_walks_wins_over_a_cheaper_one_that_falls():
+    """A robust C_T (worst over a perturbed start, say) may cost a nominal walker more than a
+    candidate that falls nominally; the walker is chosen all the same, the cheapest walker among
+    several; with no walker the cheapest candidate, as before."""
+    val = {"cost": np.array([9.1e4, 9.3e4, 1.07e5, 1.2e5]), "fall_time_s": np.array([5.4, 4.8, 30.0, 30.0]),
+           "fallen": np.array([True, True, False, False])}
+    assert selection.choose([1.0, 2.0, 3.0, np.inf], [23, 24, 3, 0], val, 30.0)[0] == 2
+    val["cost"][2] = np.nan                                    # a walker without a finite cost is no choice
+    assert selection.choose([1.0, 2.0, 3.0, np.inf], [23, 24, 3, 0], val, 30.0)[0] == 3
+    val["fallen"][:] = True
+    assert selection.choose([1.0, 2.0, 3.0, np.inf], [23, 24, 3, 0], val, 30.0)[0] == 0
+
+
 def test_robustness_round_keeps_the_walker_that_walks_the_most_runs_ties_to_the_first_rounds_cost():
     """selection.choose_robust: among the walkers of the first round, the one that walks the most
     of the robustness test's runs wins, though the first round preferred another; among equally

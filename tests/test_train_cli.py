@@ -792,6 +792,13 @@ def test_staged_run_killed_in_and_between_stages_resumes_and_starts_the_next_fro
     _killed_after_first_checkpoint(monkeypatch, TINY + ["--config", str(conf), "--out", str(out)])
     assert not (out / "checkpoint.npz").exists() and (out / "stage1" / "checkpoint.npz").exists()
     assert not (out / "stage1" / "result.json").exists()
+    # a stage's directory copied elsewhere: its later stages would run in the copy's parent
+    import shutil
+    lone = tmp_path / "elsewhere" / "copy_of_stage1"
+    shutil.copytree(out / "stage1", lone)
+    assert jtrain.main(["--resume", "--out", str(lone), "--no-progress"]) == 2
+    assert "stage 1 of a staged run" in capsys.readouterr().err
+    assert sorted(p.name for p in lone.parent.iterdir()) == ["copy_of_stage1"]
 
     def die(*a, **k):
         raise KeyboardInterrupt                   # stage 1 done, stage 2 not yet started
