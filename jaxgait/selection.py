@@ -12,7 +12,8 @@ generation, (x_g, C_g) for g = 1..G, and at the end, with ``select_seconds`` = T
                 only where it was its generation's best)
     choice      k* = argmin_{k ∈ W} C_T(x_k) when W ≠ ∅, else argmin_k C_T(x_k); C_T the same
                 cost (:mod:`jaxgait.cost`, robust over the config's samples) of one rollout over
-                T_sel instead of t_f, W the candidates whose nominal rollout walks the T_sel
+                T_sel instead of t_f, W the candidates whose nominal rollout walks the T_sel (with a
+                finite C_T)
 
 A walker comes first because a robust C_T (the worst or the mean over perturbed starts or
 round-off replicas) can rank a candidate that falls nominally below one that walks nominally
