@@ -29,20 +29,18 @@ import numpy as np  # noqa: E402
 
 
 def run_candidates(run: Path):
-    """(X (K, D), search costs (K,), generations (K,), the chosen index, cfg) of a saved run."""
-    from jaxgait import selection
+    """(X (K, D), search costs (K,), generations (K,), the chosen index, cfg) of a saved run:
+    the candidates of its last selection, rebuilt from its checkpoint as ``train`` built them
+    (:func:`jaxgait.train.selection_candidates`)."""
+    from jaxgait import io as jio
+    from jaxgait import train as jtrain
     from jaxgait.evaluate import read_run
 
     _, _, cfg = read_run("selection_robustness", str(run))
-    ck = np.load(run / "checkpoint.npz", allow_pickle=True)
-    archive = {"x": [np.asarray(x) for x in ck["archive_x"]], "f": list(ck["archive_f"]),
-               "generation": list(ck["archive_generation"])}
-    res = json.loads((run / "result.json").read_text())
-    sel = res["selection"]
-    prev = sorted(p for p in run.glob("stage*") if (p / "result.json").exists())
-    x0 = np.asarray(json.loads((prev[-1] / "result.json").read_text())["best_s"], np.float32) if prev else None
-    best = [(np.asarray(ck["ga_best_x"]), float(ck["ga_best_fitness"]), int(ck["ga_generation"]))]
-    X, f, g = selection.candidates(archive, cfg.selection.candidates, extra=best, start=x0)
+    a = jio.load_checkpoint(run / "checkpoint.npz").arrays
+    X, f, g = jtrain.selection_candidates(cfg, jtrain._archive_from_arrays(a), np.asarray(a["ga_best_x"], np.float64),
+                                          float(a["ga_best_fitness"]), int(a["ga_generation"]))
+    sel = json.loads((run / "result.json").read_text())["selection"]
     rows = sel["candidates"]
     if len(X) != len(rows) or any(int(a) != r["generation"] for a, r in zip(g, rows)):
         raise SystemExit(f"{run}: the rebuilt candidates are not the selection's")
@@ -83,7 +81,8 @@ def main(argv=None):
                        "fall_time_s": {c: [None if np.isnan(x) else float(x) for x in v] for c, v in ft.items()}})
         sys.stdout.flush()
     if a.json:
-        a.json.write_text(json.dumps({"seconds": a.seconds, "runs": report}, indent=1))
+        from jaxgait.io import atomic_write_json
+        atomic_write_json(a.json, {"seconds": a.seconds, "runs": report})
 
 
 if __name__ == "__main__":

@@ -291,11 +291,12 @@ def prepare(args, *, writer: bool = True) -> tuple[TrainConfig, "jio.Checkpoint 
             return staged
     ckpt = jio.load_checkpoint(out / CHECKPOINT)             # CheckpointError: missing / corrupt
     saved = TrainConfig.from_dict(ckpt.meta.get("config", {}), source=f"{out / CHECKPOINT}")
-    if saved.stages and out.name != stage_dir(Path(), saved).name:
+    name = stage_dir(Path(), saved).name                     # "stageN" while stages follow it
+    if saved.stages and out.name != name:
         # its later stages run in out's parent (stage_root), written over whatever is there
         raise UsageError(f"--resume --out {out}: holds stage {saved.stage + 1} of a staged run, whose later "
-                         f"stages run in the directory above it; resume it as stage{saved.stage + 1} "
-                         f"inside its run's directory, or resume that directory")
+                         f"stages run in the directory above it; resume it as {name} inside its run's "
+                         f"directory, or resume that directory")
     return _resumed(saved, flags, out), ckpt                 # out: where the checkpoint was found
 
 
@@ -536,6 +537,17 @@ def write_outputs(out: Path, sim, cfg: TrainConfig, best_s: np.ndarray, hist: di
     return result
 
 
+def selection_candidates(cfg: TrainConfig, archive: dict, best_s, best_cost: float,
+                         generation: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The selection's candidates (X (K, D), search costs (K,), generations (K,)):
+    :func:`selection.candidates` of the archive, the search's best-ever individual (best_s,
+    best_cost at ``generation``) when its cost is finite, and the config's start genome."""
+    x0 = cfg.start_genome()
+    return selection.candidates(archive, cfg.selection.candidates,
+                                extra=[(best_s, best_cost, generation)] if np.isfinite(best_cost) else [],
+                                start=None if x0 is None else np.asarray(x0, np.float32))
+
+
 def maybe_select(cfg: TrainConfig, gait, archive: dict, best_s, best_cost: float,
                  generation: int) -> tuple[np.ndarray, float | None, dict | None]:
     """The result chosen among the archive's best and the start genome by a ``select_seconds``
@@ -543,10 +555,7 @@ def maybe_select(cfg: TrainConfig, gait, archive: dict, best_s, best_cost: float
     start genome, which the search did not evaluate; record or None)."""
     if cfg.selection.seconds <= 0:
         return np.asarray(best_s), float(best_cost), None
-    x0 = cfg.start_genome()
-    X, f, g = selection.candidates(archive, cfg.selection.candidates,
-                                   extra=[(best_s, best_cost, generation)] if np.isfinite(best_cost) else [],
-                                   start=None if x0 is None else np.asarray(x0, np.float32))
+    X, f, g = selection_candidates(cfg, archive, best_s, best_cost, generation)
     if len(f) == 0:
         return np.asarray(best_s), float(best_cost), None
     R = cfg.selection.replicas
@@ -562,7 +571,7 @@ def maybe_select(cfg: TrainConfig, gait, archive: dict, best_s, best_cost: float
     print(f"{PROG}: selection over {cfg.selection.seconds:g} s of {len(f)} candidates (the archive's "
           f"best and the start genome): {what}"
           f"{'falls at ' + format(row['fall_time_s'], '.2f') + ' s' if row['fallen'] else 'no fall'}; "
-          f"{sum(not r['fallen'] for r in info['candidates'])} of {len(f)} walk the "
+          f"{len(selection.walkers(info))} of {len(f)} walk the "
           f"{cfg.selection.seconds:g} s) in {info['wall_s']:.0f} s", file=sys.stderr)
     if cfg.selection.robustness:
         k, info = select_robust(cfg, gait, X, k, info)
