@@ -9,14 +9,16 @@
 #   fast   today's `--config experiments/configs/walk_multirate.toml` (the walk job with the
 #          default run's step: substeps 4, body-rate bookkeeping, Gauss–Jordan)
 #   compact today's `--config experiments/configs/walk_multirate_compact.toml` (fast with the
-#          default run's compacted early exit, SimParams.compact_tile; not in the default ORDER)
+#          default run's compacted early exit, SimParams.compact_tile; not in the default ORDER;
+#          since 2026-12-25 on one CPU device per core, as every `train`)
+#   compact1 compact on one CPU device (--devices 1: as before 2026-12-25; not in the default ORDER)
 # Usage: bash experiments/cpu_vs_filing.sh OUT   (OUT gets times.txt, the three runs' result.json
 # and train logs; the old code is checked out in a temporary git worktree)
 #        ORDER="fast plain old" bash experiments/cpu_vs_filing.sh OUT   (another order, to see
 #        whether the machine's drift during the sequence favours one)
 set -eu
 for n in ${ORDER:-old plain fast}; do
-  case $n in old|plain|fast|compact) ;; *) echo "cpu_vs_filing.sh: ORDER: unknown run $n (old, plain, fast, compact)" >&2; exit 2 ;; esac
+  case $n in old|plain|fast|compact|compact1) ;; *) echo "cpu_vs_filing.sh: ORDER: unknown run $n (old, plain, fast, compact, compact1)" >&2; exit 2 ;; esac
 done
 out=$(realpath -m "$1"); mkdir -p "$out"
 repo=$(cd "$(dirname "$0")/.." && pwd)
@@ -39,8 +41,9 @@ for n in ${ORDER:-old plain fast}; do
     plain) run plain "$repo" --preset walk ;;
     fast) run fast "$repo" --config experiments/configs/walk_multirate.toml ;;
     compact) run compact "$repo" --config experiments/configs/walk_multirate_compact.toml ;;
+    compact1) run compact1 "$repo" --config experiments/configs/walk_multirate_compact.toml --devices 1 ;;
   esac
 done
 bare
-for n in old plain fast compact; do rm -f "$out/$n"/*.sto "$out/$n"/*.mot "$out/$n"/*.gif; done
+for n in old plain fast compact compact1; do rm -f "$out/$n"/*.sto "$out/$n"/*.mot "$out/$n"/*.gif; done
 cat "$out/times.txt"

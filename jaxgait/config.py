@@ -329,12 +329,14 @@ class RefineConfig:
 
 @dataclass(frozen=True)
 class RunConfig:
-    """Where and how the run runs (``[run]``): nothing here changes the search's result."""
+    """Where and how the run runs (``[run]``): nothing here changes the search but its float
+    round-off (``devices``: a population split another way is vectorised another way)."""
 
     #: Output directory.
     out: str = "runs/latest"
     progress: bool = True
-    #: Devices to use (None: all visible).
+    #: Devices to use (None: all visible). On a CPU ``train`` makes this many devices of the
+    #: host (None: one per usable core, or ``$JAXGAIT_CPU_DEVICES``; jaxgait.sharding.expose_cpu_cores).
     devices: int | None = None
     #: Gait data file (None: the embedded default data).
     data: str | None = None

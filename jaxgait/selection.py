@@ -102,16 +102,18 @@ def validate(sim, X: np.ndarray) -> dict:
     """Costs C_T (K,) over ``sim``'s horizon (:meth:`Simulator.cost`: robust over its samples,
     with the early exit) and the nominal rollouts' fall times (K,) (T_sel where none) of the
     candidates X (K, D), in one batch each."""
+    import jax
     import jax.numpy as jnp
 
     from .cost import cost
+    from .sharding import split_rows
     from .simulation import fall_outcome
-    s = jnp.asarray(X, jnp.float32)
-    out = sim.evaluate(s)
+    s, k = split_rows(jnp.asarray(X, jnp.float32))    # the candidates over the devices
+    out = jax.tree_util.tree_map(lambda a: a[:k], sim.evaluate(s))
     if sim.cost_is_one_rollout:                       # the cost is this rollout's
         c = np.asarray(cost(out, sim.l_dist, sim.cost_params), np.float64)
     else:
-        c = np.asarray(sim.cost(s), np.float64)
+        c = np.asarray(sim.cost(s), np.float64)[:k]
     fallen, t = fall_outcome(out, sim.t_final)
     return {"cost": c, "fall_time_s": t, "fallen": fallen}
 
@@ -139,9 +141,10 @@ def validate_robust(sim, X: np.ndarray) -> dict:
     of 1 dropped)."""
     import jax.numpy as jnp
 
-    o = sim.sample_outcomes(jnp.asarray(X, jnp.float32))
-    return {"cost": o["cost"].reshape(len(X), -1).mean(axis=1),
-            "fall_time_s": o["fall_time_s"].reshape(len(X), -1), "fallen": o["fallen"].reshape(len(X), -1)}
+    from .sharding import split_rows
+    s, w = split_rows(jnp.asarray(X, jnp.float32))    # the walkers over the devices
+    o = {key: v[:w].reshape(w, -1) for key, v in sim.sample_outcomes(s).items()}
+    return {"cost": o["cost"].mean(axis=1), "fall_time_s": o["fall_time_s"], "fallen": o["fallen"]}
 
 
 def walkers(info: dict) -> list[int]:

@@ -8,6 +8,12 @@ copies of its first individual; the padded results are dropped before the GA see
 padding can never win selection. The costs come back replicated, so the GA state (small) stays
 replicated on every device and every process.
 
+On a CPU, :func:`expose_cpu_cores` (called by ``python -m jaxgait.train`` before JAX starts)
+splits the host into one XLA device per usable core, so that the same split runs the population
+over the cores: XLA's CPU backend runs one device's rollout loop on about one core (1.3 cores
+busy on a 2-core EPYC), two devices run two halves side by side (docs/benchmarks.md, "Both
+cores of a CPU").
+
 Multi-host: :func:`maybe_initialize_distributed` calls ``jax.distributed.initialize()`` when a
 coordinator is configured (``JAX_COORDINATOR_ADDRESS``, or SLURM with more than one task); then
 ``jax.devices()`` lists the devices of all processes, every process runs the same jitted program
@@ -31,6 +37,62 @@ def maybe_initialize_distributed() -> bool:
             jax.distributed.initialize()
         return True
     return False
+
+
+#: Environment variable that sets the CPU device count of :func:`expose_cpu_cores` (an integer
+#: >= 1; 1 is one device for the whole host, as before 2026-12-25).
+CPU_DEVICES_ENV = "JAXGAIT_CPU_DEVICES"
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity; ``os.cpu_count()`` where the
+    platform has none)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:                   # macOS, Windows
+        return max(1, os.cpu_count() or 1)
+
+
+def cpu_device_count(requested: int | None = None) -> int:
+    """The CPU device count of :func:`expose_cpu_cores`: ``requested`` (``--devices N``,
+    ``[run] devices``), else ``$JAXGAIT_CPU_DEVICES``, else :func:`usable_cores`. ValueError
+    (one line) on a count that is not an integer >= 1."""
+    if requested is not None:
+        n, where = requested, "devices"
+    elif os.environ.get(CPU_DEVICES_ENV, "").strip():
+        n, where = os.environ[CPU_DEVICES_ENV].strip(), CPU_DEVICES_ENV
+    else:
+        return usable_cores()
+    try:
+        n = int(n)
+    except ValueError:
+        raise ValueError(f"{where}={n!r}: expected an integer >= 1") from None
+    if n < 1:
+        raise ValueError(f"{where}={n}: expected an integer >= 1")
+    return n
+
+
+def expose_cpu_cores(requested: int | None = None) -> int | None:
+    """Give JAX's CPU backend :func:`cpu_device_count` devices (``jax_num_cpu_devices``), so
+    that :func:`shard_evaluate` splits a CPU run's population over the cores. Must run before
+    JAX's first operation; returns the count set, or None where it leaves JAX as it is: the
+    backends already run (a caller that has used JAX), or ``XLA_FLAGS`` sets
+    ``--xla_force_host_platform_device_count`` itself. On a GPU host it sets the CPU backend
+    only, which the run does not use.
+
+    The split changes the float32 round-off of the rollouts (XLA vectorises a per-device batch
+    of 16 differently from one of 32), so a search on N devices is reproduced bit for bit on N
+    devices (``--devices N``, recorded as ``devices`` in result.json), not on another count.
+    """
+    import jax
+    from jax._src import xla_bridge
+    n = cpu_device_count(requested)
+    if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+        return None
+    if xla_bridge.backends_are_initialized():
+        return None
+    jax.config.update("jax_num_cpu_devices", n)
+    return n
 
 
 def population_mesh(n_devices: int | None = None) -> Mesh:
@@ -76,3 +138,19 @@ def shard_evaluate(evaluate_fn, n_devices: int | None = None):
 
     sharded.n_devices = n
     return sharded
+
+
+def split_rows(x, n_devices: int | None = None):
+    """(x (P, ...) split over the population mesh along its first axis, P): ``x`` padded to a
+    multiple of the device count with copies of its first row and placed so that a jitted
+    function of it runs each device's rows on that device (JAX's sharding propagation; slice
+    the outputs to ``[:P]``). With one device, or in a multi-process run, x as it is."""
+    x = jnp.asarray(x)
+    p = int(x.shape[0])
+    n = len(jax.devices()) if n_devices is None else int(n_devices)
+    if n == 1 or jax.process_count() > 1:
+        return x, p
+    pp = padded_size(p, n)
+    if pp > p:
+        x = jnp.concatenate([x, jnp.broadcast_to(x[:1], (pp - p,) + x.shape[1:])])
+    return jax.device_put(x, NamedSharding(population_mesh(n), PartitionSpec("pop"))), p

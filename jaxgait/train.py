@@ -107,7 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "that walks the most of the robustness test's seven runs (default: the preset's; in "
                         "a staged search, of every stage whose table does not set it)")
     p.add_argument("--refine-steps", dest="refine_steps", type=int, default=None)
-    p.add_argument("--devices", type=int, default=None, help="devices to use (default: all)")
+    p.add_argument("--devices", type=int, default=None, help="devices to use (default: all; on a CPU, one per usable core "
+                        "or $JAXGAIT_CPU_DEVICES: N makes N devices of the host)")
     p.add_argument("--init-from", dest="init_from", metavar="DIR", default=None,
                    help="start the search from the best genome of the saved run in DIR")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
@@ -628,9 +629,10 @@ def _process_count() -> int:
 
 
 def _process_index() -> int:
-    """jax.process_index() (0 in a single-process run)."""
+    """jax.process_index() (0 in a single-process run, where it is not asked: asking starts JAX's
+    backends, which must wait for :func:`jaxgait.sharding.expose_cpu_cores`)."""
     import jax
-    return jax.process_index()
+    return jax.process_index() if jax.distributed.is_initialized() else 0
 
 
 def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
@@ -720,10 +722,14 @@ def main(argv=None) -> int:
     try:
         args = parser.parse_args(argv)
         compile_cache.enable(PROG)               # before the first compile (jaxgait.compile_cache)
-        from .sharding import maybe_initialize_distributed
+        from .sharding import expose_cpu_cores, maybe_initialize_distributed
         maybe_initialize_distributed()           # multi-host jobs (SLURM / JAX_COORDINATOR_ADDRESS)
         writer = _process_index() == 0
         cfg, ckpt = prepare(args, writer=writer)
+        try:                                     # one CPU device per core, before JAX starts
+            expose_cpu_cores(cfg.run.devices)
+        except ValueError as e:
+            raise UsageError(str(e)) from None
         if cfg.stages and _process_count() > 1:
             raise UsageError("a staged search runs in one process (each stage starts from the "
                              "result process 0 writes): run its stages as jobs of one stage each, "

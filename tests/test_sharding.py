@@ -135,3 +135,103 @@ def test_checkpoint_from_4_devices_resumes_on_1(tmp_path):
     np.testing.assert_allclose(ra["ga_best_s"], rb["ga_best_s"], rtol=1e-6)
     for k in rb["cost_history"]:
         np.testing.assert_allclose(ra["cost_history"][k], rb["cost_history"][k], rtol=1e-5)
+
+
+CORES_SCRIPT = textwrap.dedent(r"""
+    import json, sys
+    from jaxgait.sharding import expose_cpu_cores
+    requested = None if sys.argv[1] == "none" else int(sys.argv[1])
+    n = expose_cpu_cores(requested)
+    import jax
+    before = len(jax.devices())
+    again = expose_cpu_cores(7)                 # JAX runs now: left as it is
+    print(json.dumps([n, before, again, len(jax.devices())]))
+""")
+
+
+def _run_plain(code, *args, env_extra=None, force=None):
+    """``_run`` without the forced host device count unless ``force`` gives one."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if force is not None:
+        flags = f"{flags} --xla_force_host_platform_device_count={force}"
+    env = dict(os.environ, XLA_FLAGS=flags.strip(), JAX_PLATFORMS="cpu", **(env_extra or {}))
+    if "JAXGAIT_CPU_DEVICES" not in (env_extra or {}):
+        env.pop("JAXGAIT_CPU_DEVICES", None)
+    return subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True,
+                          text=True, env=env, timeout=300)
+
+
+def test_the_cpu_is_split_into_the_devices_asked_for_before_jax_starts():
+    """expose_cpu_cores gives the CPU backend N devices when it runs first (N from the argument,
+    else $JAXGAIT_CPU_DEVICES, else the usable cores); once JAX runs, or where XLA_FLAGS sets the
+    host device count itself, it changes nothing and says so (None)."""
+    from jaxgait.sharding import usable_cores
+    r = _run_plain(CORES_SCRIPT, 3)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert json.loads(r.stdout.strip().splitlines()[-1]) == [3, 3, None, 3]
+    r = _run_plain(CORES_SCRIPT, "none", env_extra={"JAXGAIT_CPU_DEVICES": "5"})
+    assert json.loads(r.stdout.strip().splitlines()[-1]) == [5, 5, None, 5]
+    r = _run_plain(CORES_SCRIPT, "none")
+    n = usable_cores()
+    assert json.loads(r.stdout.strip().splitlines()[-1]) == [n, n, None, n]
+    r = _run_plain(CORES_SCRIPT, 3, force=2)             # the user's XLA_FLAGS win
+    assert json.loads(r.stdout.strip().splitlines()[-1]) == [None, 2, None, 2]
+    r = _run_plain(CORES_SCRIPT, "none", env_extra={"JAXGAIT_CPU_DEVICES": "two"})
+    assert r.returncode != 0 and "JAXGAIT_CPU_DEVICES='two': expected an integer >= 1" in r.stderr
+
+
+def test_train_refuses_a_bad_cpu_device_count_with_exit_2(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "jaxgait.train", "--preset", "quick", "--out",
+                        str(tmp_path / "r")], capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, JAXGAIT_CPU_DEVICES="0", JAX_PLATFORMS="cpu"))
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == ["jaxgait.train: error: JAXGAIT_CPU_DEVICES=0: expected an integer >= 1"]
+    assert not (tmp_path / "r").exists()
+
+
+SELECT_SCRIPT = textwrap.dedent(r"""
+    import json
+    import jax, numpy as np
+    import jaxgait.sharding as sh
+    from jaxgait import selection
+    from jaxgait.config import build_config
+    from jaxgait.evaluate import build_simulator
+    from jaxgait.params import ROBUSTNESS_TEST
+    assert len(jax.devices()) == 2, jax.devices()
+    cfg = build_config(preset="quick")
+    rng = np.random.default_rng(0)
+    X = np.asarray(cfg.paper_genome(), np.float32)[None] * rng.uniform(0.7, 1.3, (3, 9)).astype(np.float32)
+    sim = build_simulator(cfg, None, t_final=0.6)
+    sim_r = build_simulator(cfg, None, t_final=0.3, sim_overrides=ROBUSTNESS_TEST)
+    def both():
+        return {**selection.validate(sim, X),
+                **{"robust_" + k: v for k, v in selection.validate_robust(sim_r, X).items()}}
+    split = both()
+    placed = sh.split_rows(X)[0]
+    orig = sh.split_rows
+    sh.split_rows = lambda x, n_devices=None: orig(x, 1)          # the same calls on one device
+    one = both()
+    print(json.dumps({"n_shards": len(placed.sharding.device_set), "rows": int(placed.shape[0]),
+                      **{k: {"split": np.asarray(split[k], float).tolist(),
+                             "one": np.asarray(one[k], float).tolist()} for k in split}}))
+""")
+
+
+def test_the_selection_splits_its_candidates_over_the_devices():
+    """selection.validate and validate_robust on 2 devices: 3 candidates padded to 4, two on
+    each device; the costs, fall times and falls are those of the same calls on one device (the
+    costs to COST_RTOL, as the sharded generation's), and the padding is dropped."""
+    r = _run_plain(SELECT_SCRIPT, force=2)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out.pop("n_shards") == 2 and out.pop("rows") == 4
+    for key, v in out.items():
+        split, one = np.asarray(v["split"]), np.asarray(v["one"])
+        assert split.shape == one.shape and split.shape[0] == 3, key
+        if key.endswith("fallen"):
+            np.testing.assert_array_equal(split, one, err_msg=key)
+        elif key.endswith("fall_time_s"):
+            np.testing.assert_allclose(split, one, atol=1e-6, err_msg=key)
+        else:
+            np.testing.assert_allclose(split, one, rtol=COST_RTOL, err_msg=key)
+    assert np.ptp(out["cost"]["one"]) > 0 and np.asarray(out["fallen"]["one"]).any()

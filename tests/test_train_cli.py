@@ -876,6 +876,8 @@ def test_selection_keeps_the_start_genome_when_the_search_found_nothing_better()
     ("default_hc_robust_select", "cpu_default_hc_select", ()),
     # the default run's 20 s stage alone, re-run with --init-from RUN/stage2 (§0.49)
     ("default_stage3", "cpu_default_hc_select", ()),
+    # the same default run on one CPU device per core (§0.50): the split is not in the config
+    ("default_hc_robust_select", "cpu_default_cores", ()),
 ])
 def test_committed_configs_still_build_the_step_their_results_were_trained_with(config_file, result_dir, skip):
     """A config file in experiments/configs, loaded today, gives, stage by stage, the numerical
