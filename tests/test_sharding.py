@@ -191,27 +191,51 @@ def test_train_refuses_a_bad_cpu_device_count_with_exit_2(tmp_path):
 
 SELECT_SCRIPT = textwrap.dedent(r"""
     import json
-    import jax, numpy as np
+    from typing import NamedTuple
+    import jax, jax.numpy as jnp, numpy as np
     import jaxgait.sharding as sh
     from jaxgait import selection
-    from jaxgait.config import build_config
-    from jaxgait.evaluate import build_simulator
-    from jaxgait.params import ROBUSTNESS_TEST
     assert len(jax.devices()) == 2, jax.devices()
-    cfg = build_config(preset="quick")
-    rng = np.random.default_rng(0)
-    X = np.asarray(cfg.paper_genome(), np.float32)[None] * rng.uniform(0.7, 1.3, (3, 9)).astype(np.float32)
-    sim = build_simulator(cfg, None, t_final=0.6)
-    sim_r = build_simulator(cfg, None, t_final=0.3, sim_overrides=ROBUSTNESS_TEST)
+
+    class Out(NamedTuple):                      # the Summary fields the selection reads
+        fallen: jax.Array
+        diverged: jax.Array
+        fall_time: jax.Array
+
+    # A stand-in simulator whose outcomes are per-row functions of the genome: a row's result
+    # depends on that row alone, so a lost, duplicated or reordered row changes the answer.
+    @jax.jit
+    def rollouts(s):
+        t = jnp.abs(jnp.sin(3.0 * s[:, 0] + s[:, 1]))
+        return Out(t < 0.5, s[:, 2] > 1.2, t), jnp.sum(s ** 2, axis=1) + jnp.cos(s[:, 0])
+
+    @jax.jit
+    def samples(s):                             # (P, R = 1, K = 7), as Simulator.sample_outcomes
+        t = jnp.abs(jnp.sin(s[:, :1] * jnp.arange(1.0, 8.0)))[:, None, :]
+        return t, t < 0.4, jnp.sum(s, axis=1)[:, None, None] * t
+
+    class Sim:
+        cost_is_one_rollout, t_final = False, 1.0
+        def evaluate(self, s):
+            self.rows = int(s.shape[0]); self.shards = len(s.sharding.device_set)
+            return rollouts(s)[0]
+        def cost(self, s):
+            return rollouts(s)[1]
+        def sample_outcomes(self, s):
+            t, fallen, c = (np.asarray(a) for a in samples(s))
+            return {"cost": c, "fall_time_s": np.where(fallen, t, 1.0), "fallen": fallen}
+
+    X = np.random.default_rng(0).uniform(0.0, 2.0, (3, 4)).astype(np.float32)
+    sim = Sim()
     def both():
         return {**selection.validate(sim, X),
-                **{"robust_" + k: v for k, v in selection.validate_robust(sim_r, X).items()}}
+                **{"robust_" + k: v for k, v in selection.validate_robust(sim, X).items()}}
     split = both()
-    placed = sh.split_rows(X)[0]
+    placed = (sim.rows, sim.shards)
     orig = sh.split_rows
     sh.split_rows = lambda x, n_devices=None: orig(x, 1)          # the same calls on one device
     one = both()
-    print(json.dumps({"n_shards": len(placed.sharding.device_set), "rows": int(placed.shape[0]),
+    print(json.dumps({"rows": placed[0], "n_shards": placed[1], "one_rows": sim.rows,
                       **{k: {"split": np.asarray(split[k], float).tolist(),
                              "one": np.asarray(one[k], float).tolist()} for k in split}}))
 """)
@@ -219,19 +243,17 @@ SELECT_SCRIPT = textwrap.dedent(r"""
 
 def test_the_selection_splits_its_candidates_over_the_devices():
     """selection.validate and validate_robust on 2 devices: 3 candidates padded to 4, two on
-    each device; the costs, fall times and falls are those of the same calls on one device (the
-    costs to COST_RTOL, as the sharded generation's), and the padding is dropped."""
+    each device, the padding dropped; every row's outcome is the one of the same calls on one
+    device (a stand-in simulator whose outcome is a per-row function of the genome: the real
+    rollout split over devices is the sharded generation's test above)."""
     r = _run_plain(SELECT_SCRIPT, force=2)
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout.strip().splitlines()[-1])
-    assert out.pop("n_shards") == 2 and out.pop("rows") == 4
+    assert (out.pop("rows"), out.pop("n_shards"), out.pop("one_rows")) == (4, 2, 3)
+    assert set(out) == {"cost", "fall_time_s", "fallen", "robust_cost", "robust_fall_time_s", "robust_fallen"}
     for key, v in out.items():
         split, one = np.asarray(v["split"]), np.asarray(v["one"])
-        assert split.shape == one.shape and split.shape[0] == 3, key
-        if key.endswith("fallen"):
-            np.testing.assert_array_equal(split, one, err_msg=key)
-        elif key.endswith("fall_time_s"):
-            np.testing.assert_allclose(split, one, atol=1e-6, err_msg=key)
-        else:
-            np.testing.assert_allclose(split, one, rtol=COST_RTOL, err_msg=key)
-    assert np.ptp(out["cost"]["one"]) > 0 and np.asarray(out["fallen"]["one"]).any()
+        assert split.shape[0] == 3 and split.shape == one.shape, key
+        np.testing.assert_allclose(split, one, rtol=COST_RTOL, err_msg=key)
+    assert np.ptp(out["cost"]["one"]) > 0 and 0 < np.sum(out["fallen"]["one"]) < 3
+    assert np.asarray(out["robust_fallen"]["one"]).any()
