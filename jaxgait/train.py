@@ -409,10 +409,11 @@ def timing_line(per_generation: float, compile_s: float, start: int, total: int,
 
 
 def run_ga(sim, cfg: TrainConfig, params, state, hist: dict, out: Path, n_devices: int, *,
-           writer: bool = True):
+           writer: bool = True, warm=None):
     """Generations while ``cfg.search.goes_on`` (cfg.search.generations, and up to
     generations_max while no walker is found), a checkpoint after each (by the writer process);
-    returns (state, hist, timing)."""
+    returns (state, hist, timing). ``warm``: a thread (:func:`warm_final_rollouts`) joined once
+    the generation is compiled, so that no timed generation shares the machine with it."""
     from .sharding import shard_evaluate
 
     opt = optimizers.get(cfg.search.optimizer)
@@ -427,6 +428,8 @@ def run_ga(sim, cfg: TrainConfig, params, state, hist: dict, out: Path, n_device
     if not more():
         return state, hist, timing
     step, timing["compile_s"] = compiled_generation(state, evaluate_fn, params, cfg.search.optimizer)
+    if warm is not None:
+        warm.join()
     start = int(state.generation)
     bar = _progress(cfg, start)
     try:
@@ -483,6 +486,35 @@ def _figure(warnings: list, name: str, fn, *a, **kw) -> None:
         msg = f"{name}: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
         warnings.append(msg)
         print(f"{PROG}: warning: {msg}", file=sys.stderr)
+
+
+def warm_final_rollouts(sim, cfg: TrainConfig):
+    """Compile the programs of :func:`rollout_best_and_paper` (the recorded rollout and the
+    robust cost of one genome) in a background thread while the search compiles its generation:
+    XLA compiles a program on one core, so on a machine of two or more the two compilations run
+    side by side instead of one after the other. Each program is jit's own, called once on the
+    start genome (or the paper's, or the bounds' midpoint) with the final rollouts' shapes, so
+    those find it compiled; the thread's results are dropped, and an error in it only leaves the
+    final rollouts to compile as before. Returns the started thread (join it before them)."""
+    import threading
+
+    import jax.numpy as jnp
+    x = cfg.start_genome()
+    x = cfg.paper_genome() if x is None else x
+    if x is None:
+        x = np.broadcast_to((np.asarray(cfg.search.lo) + np.asarray(cfg.search.hi)) / 2, (sim.genome_size,))
+    s = np.asarray(x, np.float32).reshape(1, -1)
+
+    def work():
+        try:
+            recorded_rollout(sim, s)
+            if not sim.cost_is_one_rollout:
+                sim.cost(jnp.asarray(s)).block_until_ready()
+        except Exception:                       # noqa: BLE001 (the final rollouts compile then)
+            pass
+    thread = threading.Thread(target=work, name="jaxgait-warm", daemon=True)
+    thread.start()
+    return thread
 
 
 def rollout_best_and_paper(sim, best_s, paper_genome):
@@ -647,11 +679,13 @@ def train(cfg: TrainConfig, gait, ckpt, *, overwrite: bool, n_devices: int,
             _clear_outputs(out)
     params = cfg.search_params()
     state, hist, _ = initial_state(cfg, params, ckpt)
+    warm = warm_final_rollouts(sim, cfg) if writer else None
     t0 = time.perf_counter()
-    state, hist, timing = run_ga(sim, cfg, params, state, hist, out, n_devices, writer=writer)
+    state, hist, timing = run_ga(sim, cfg, params, state, hist, out, n_devices, writer=writer, warm=warm)
     ga_seconds = time.perf_counter() - t0
     if not writer:
         return 0
+    warm.join()
 
     ga_best_s = np.asarray(state.best_x, np.float64)
     ga_best_cost = float(state.best_fitness)

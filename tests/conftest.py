@@ -37,6 +37,13 @@ TEST_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensiv
 if _OWNER and os.environ.get("JAXGAIT_TEST_FULL_OPT") != "1":
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
 
+#: One CPU device per test process: ``train.main`` called in-process splits the CPU into one
+#: device per core when it is the first JAX work of the process (jaxgait.sharding
+#: .expose_cpu_cores), which would leave the tests that follow it in that process (an xdist
+#: worker's order varies) on two devices, whose split batches move the float32 round-off. The
+#: tests of the split set the count they test explicitly.
+os.environ["JAXGAIT_CPU_DEVICES"] = "1"
+
 
 def pytest_unconfigure(config):
     """The owner removes the cache when the whole run ends (workers leave it to the owner)."""

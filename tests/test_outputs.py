@@ -368,7 +368,7 @@ def test_processes_other_than_0_skip_the_check_and_write_nothing(tmp_path, monke
     before = snapshot(tmp_path)
     seen = {}
 
-    def fake_run_ga(sim, cfg, params, state, hist, out_, n, *, writer):
+    def fake_run_ga(sim, cfg, params, state, hist, out_, n, *, writer, warm=None):
         seen["writer"] = writer
         return state, hist, {"seconds": [], "compile_s": 0.0}
     monkeypatch.setattr(jtrain, "build_simulator", lambda cfg, gait: None)
