@@ -493,17 +493,16 @@ def warm_final_rollouts(sim, cfg: TrainConfig):
     robust cost of one genome) in a background thread while the search compiles its generation:
     XLA compiles a program on one core, so on a machine of two or more the two compilations run
     side by side instead of one after the other. Each program is jit's own, called once on the
-    start genome (or the paper's, or the bounds' midpoint) with the final rollouts' shapes, so
+    start genome (or the paper's, or zeros) with the final rollouts' shapes, so
     those find it compiled; the thread's results are dropped, and an error in it only leaves the
     final rollouts to compile as before. Returns the started thread (join it before them)."""
     import threading
 
     import jax.numpy as jnp
-    x = cfg.start_genome()
-    x = cfg.paper_genome() if x is None else x
-    if x is None:
-        x = np.broadcast_to((np.asarray(cfg.search.lo) + np.asarray(cfg.search.hi)) / 2, (sim.genome_size,))
-    s = np.asarray(x, np.float32).reshape(1, -1)
+    size = sim.genome_size
+    x = next((g for g in (cfg.start_genome(), cfg.paper_genome()) if g is not None and np.size(g) == size),
+             np.zeros(size))
+    s = np.asarray(x, np.float32).reshape(1, size)
 
     def work():
         try:
