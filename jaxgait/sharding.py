@@ -109,6 +109,13 @@ def padded_size(population: int, n_devices: int) -> int:
     return -(-population // n_devices) * n_devices
 
 
+def _padded(x, n_devices: int):
+    """x (P, ...) with copies of its first row appended up to :func:`padded_size` rows."""
+    p = x.shape[0]
+    pp = padded_size(p, n_devices)
+    return x if pp == p else jnp.concatenate([x, jnp.broadcast_to(x[:1], (pp - p,) + x.shape[1:])])
+
+
 def shard_evaluate(evaluate_fn, n_devices: int | None = None):
     """Wrap ``evaluate_fn: (P, D) -> (P,)`` to run sharded over ``n_devices`` devices.
 
@@ -127,10 +134,7 @@ def shard_evaluate(evaluate_fn, n_devices: int | None = None):
 
     def sharded(pop):
         p = pop.shape[0]
-        pp = padded_size(p, n)
-        if pp > p:
-            pop = jnp.concatenate([pop, jnp.broadcast_to(pop[:1], (pp - p,) + pop.shape[1:])])
-        pop = jax.lax.with_sharding_constraint(pop, split)
+        pop = jax.lax.with_sharding_constraint(_padded(pop, n), split)
         out = evaluate_fn(pop)
         cost, aux = (out[0], tuple(out[1:])) if isinstance(out, tuple) else (out, ())
         cost = jax.lax.with_sharding_constraint(cost, whole)[:p]
@@ -150,7 +154,4 @@ def split_rows(x, n_devices: int | None = None):
     n = len(jax.devices()) if n_devices is None else int(n_devices)
     if n == 1 or jax.process_count() > 1:
         return x, p
-    pp = padded_size(p, n)
-    if pp > p:
-        x = jnp.concatenate([x, jnp.broadcast_to(x[:1], (pp - p,) + x.shape[1:])])
-    return jax.device_put(x, NamedSharding(population_mesh(n), PartitionSpec("pop"))), p
+    return jax.device_put(_padded(x, n), NamedSharding(population_mesh(n), PartitionSpec("pop"))), p
